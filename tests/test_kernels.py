@@ -333,6 +333,19 @@ def test_azimuth_cos_sin_within_one_ulp(xi):
     assert abs(got[0] ** 2 + got[1] ** 2 - 1) <= 2 * EPS
 
 
+def test_azimuth_cos_sin_within_one_ulp_for_random_uniforms():
+    """The polynomials run with fused multiply-adds allowed (fastmath 'contract' only):
+    still within an ulp of 1 of the exact cosine and sine, over 3000 uniforms."""
+    xs = np.random.default_rng(17).random(3000)
+    worst = 0.0
+    with mpmath.workdps(40):
+        for xi in xs:
+            phi = 2 * mpmath.pi * mpmath.mpf(float(xi))
+            c, s = K.azimuth_cos_sin(float(xi))
+            worst = max(worst, abs(c - float(mpmath.cos(phi))), abs(s - float(mpmath.sin(phi))))
+    assert worst <= EPS
+
+
 def test_half_angle_sin_cos_within_two_ulps():
     theta = np.concatenate([[0.0, 1e-300, 1e-9, math.pi / 2, math.pi,
                              float(np.nextafter(math.pi, 0))], np.linspace(0, math.pi, 500)])

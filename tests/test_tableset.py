@@ -330,3 +330,31 @@ def test_large_calls_run_the_compiled_core_with_the_numpy_bits(built):
     assert np.max(np.abs(d - ref)) <= 4 * np.finfo(np.float64).eps
     d32 = built.directions(inc, m, w, rng=5, dtype=np.float32)
     np.testing.assert_array_equal(d32, d.astype(np.float32))
+
+
+@pytest.mark.parametrize("method, wl", [("linear", "436"), ("published", "280, 302, 400"),
+                                        ("pchip", "280, 302, 400"),
+                                        ("linear", "280, 302, 400, 436")])
+def test_compiled_core_matches_numpy_for_every_table_kind(db, method, wl):
+    """The core's table-set read-out (row header, one branch-free guide step, then the rare
+    loop) gives the numpy path's bits for guided, uniform-grid and step tables, and for a
+    single built wavelength (both rows the same)."""
+    from phasedb.phase.compiled import COMPILED_MIN_SAMPLES, numpy_only
+
+    ts = build_tables(make(wl=wl, method=method), db)
+    n = COMPILED_MIN_SAMPLES + 5
+    rng = np.random.default_rng(4)
+    q = rng.random(n)
+    q[:4] = [0.0, np.nextafter(1.0, 0.0), 1.0, 0.5]
+    ro, T = ts._head[0, 0], ts._head[0, 2]
+    if method != "published":  # the first table's breakpoints and their neighbours
+        b = ts._real[ro + 1: ro + 4 + 3 * T: 3]
+        edges = np.concatenate([b, np.nextafter(b, 0.0), np.nextafter(b, 1.0)])
+        q[4:4 + edges.size] = np.clip(edges, 0.0, 1.0)
+    m = rng.integers(0, ts.n_materials, n)
+    w = rng.uniform(ts.wavelengths_nm[0], ts.wavelengths_nm[-1], n)
+    for between in (None, "nearest"):
+        fast = ts.ppf(q, m, w, between=between)
+        with numpy_only():
+            slow = ts.ppf(q, m, w, between=between)
+        np.testing.assert_array_equal(fast, slow)

@@ -112,7 +112,11 @@ _PIO2_2 = 6.07710050630396597660e-11
 _PIO2_2T = 2.02226624879595063154e-21
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+# Fused multiply-adds are allowed in the polynomials (fastmath "contract", nothing else: no
+# reassociation, NaN and infinity kept): a third faster on CPUs with FMA and still within an
+# ulp (tests/test_kernels.py checks 3000 random azimuths against mpmath). Not inlined by
+# numba, which would lower the body with its caller's flags; LLVM inlines it with its own.
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
 def _sincos_small(x):  # pragma: no cover - compiled
     """``(sin x, cos x)`` for ``|x| <= pi/4``, each within 1 ulp (fdlibm kernels)."""
     z = x * x
@@ -690,67 +694,101 @@ def wavelength_bracket(wl, uniform, w0, step, w):  # pragma: no cover - compiled
     return k, min(max(t, 0.0), 1.0)
 
 
-@njit(cache=True, error_model="numpy", nogil=True, boundscheck=False, _nrt=False)
-def tableset_theta_one(kind, real, ro, index, io, wl, uniform, w0, step, nearest, mode,
-                       m, w, q):  # pragma: no cover - compiled
-    """Polar angle (radians) of one photon of material ``m`` at wavelength ``w`` (nm).
-
-    The bracket is written out here rather than called: as a separate function it cost
-    more than the two table look-ups together.
-    """
-    W = wl.size
-    if W == 1:
-        return table_theta_at(kind, real, ro[m], index, io[m], q)
-    k, t = wavelength_bracket(wl, uniform, w0, step, w)
-    if mode == 1 or (mode == 0 and nearest[m]):  # the nearer built wavelength
-        t = 1.0 if t >= 0.5 else 0.0
-    a = m * W + k
-    ta = table_theta_at(kind, real, ro[a], index, io[a], q)
-    if t > 0.0:
-        tb = table_theta_at(kind, real, ro[a + 1], index, io[a + 1], q)
-        return ta * (1.0 - t) + tb * t
-    return ta
-
-
 @njit(cache=True, error_model="numpy", nogil=True, boundscheck=False)
-def _tableset_theta_block(kind, real, ro, index, io, wl, uniform, w0, step, nearest, mode,
-                          m, w, first, q, out, count):  # pragma: no cover - compiled
-    """Angles of photons ``first .. first + count - 1`` at ``q[0 .. count - 1]`` into
-    ``out[0 .. count - 1]``: :func:`tableset_theta_one` written out in one loop (a call per
-    photon, with its many arguments, cost a quarter of the time)."""
+def _tableset_rows(wl, uniform, w0, step, nearest, mode, m, w, first, count, rows,
+                   weight):  # pragma: no cover - compiled
+    """Stage 1 of a table set's block: each photon's first row and its weight toward the
+    next one (``rows[i] + 1``, the next built wavelength; the same row when only one
+    wavelength is built, with weight 0)."""
     W = wl.size
     for i in range(count):
         mi = m[first + i]
-        wi = w[first + i]
-        x = q[i]
         if W == 1:
-            out[i] = table_theta_at(kind, real, ro[mi], index, io[mi], x)
+            rows[i] = mi
+            weight[i] = 0.0
             continue
-        k, t = wavelength_bracket(wl, uniform, w0, step, wi)
+        k, t = wavelength_bracket(wl, uniform, w0, step, w[first + i])
         if mode == 1 or (mode == 0 and nearest[mi]):  # the nearer built wavelength
             t = 1.0 if t >= 0.5 else 0.0
-        r = mi * W + k
-        ta = table_theta_at(kind, real, ro[r], index, io[r], x)
-        if t > 0.0:
-            tb = table_theta_at(kind, real, ro[r + 1], index, io[r + 1], x)
-            ta = ta * (1.0 - t) + tb * t
-        out[i] = ta
+        rows[i] = mi * W + k
+        weight[i] = t
+
+
+@njit(cache=True, error_model="numpy", nogil=True, boundscheck=False)
+def _tableset_theta_block(kind, real, head, guide, wl, uniform, w0, step, nearest,
+                          mode, m, w, first, q, out, count, rows,
+                          weight):  # pragma: no cover - compiled
+    """Angles of photons ``first .. first + count - 1`` at ``q[0 .. count - 1]`` into
+    ``out[0 .. count - 1]``; ``rows`` and ``weight`` are scratch of ``count`` entries.
+
+    Both rows' look-ups are written out in one loop body (as calls, with their many
+    arguments, they cost more than the arithmetic), and the guide's search takes one
+    branch-free step before a loop that is almost never entered (a cell holds a breakpoint
+    for about a quarter of the photons: a loop whose trip count changes from photon to
+    photon would mispredict on those; one step more for all cost more than it saved).
+    The arithmetic of :func:`table_theta_at`: the same interval, the same bits.
+    """
+    _tableset_rows(wl, uniform, w0, step, nearest, mode, m, w, first, count, rows, weight)
+    nxt = 1 if wl.size > 1 else 0
+    if kind != KIND_TABLE_THETA:  # the step table, or 1 - cos tables: the per-row helper
+        for i in range(count):
+            a = rows[i]
+            x = q[i]
+            ta = table_theta_at(kind, real, head[a, 0], guide, head[a, 1] - 2, x)
+            tb = table_theta_at(kind, real, head[a + nxt, 0], guide, head[a + nxt, 1] - 2, x)
+            t = weight[i]
+            out[i] = ta * (1.0 - t) + tb * t  # exactly ta at t = 0, tb at t = 1
+        return
+    for i in range(count):
+        x = q[i]
+        a = rows[i]
+        b = a + nxt
+        ra, ga, ta_n, ta_g = head[a, 0], head[a, 1], head[a, 2], head[a, 3]
+        rb, gb, tb_n, tb_g = head[b, 0], head[b, 1], head[b, 2], head[b, 3]
+        if ta_g == 0:
+            ja = int(x * ta_n)
+        else:
+            ja = guide[ga + int(x * ta_g)]
+            ja += x >= real[ra + 4 + 3 * ja]
+            while x >= real[ra + 4 + 3 * ja]:
+                ja += 1
+        if tb_g == 0:
+            jb = int(x * tb_n)
+        else:
+            jb = guide[gb + int(x * tb_g)]
+            jb += x >= real[rb + 4 + 3 * jb]
+            while x >= real[rb + 4 + 3 * jb]:
+                jb += 1
+        ka = ra + 1 + 3 * ja
+        kb = rb + 1 + 3 * jb
+        ta = min(real[ka + 1] + (x - real[ka]) * real[ka + 2], real[ra])
+        tb = min(real[kb + 1] + (x - real[kb]) * real[kb + 2], real[rb])
+        t = weight[i]
+        out[i] = ta * (1.0 - t) + tb * t  # exactly ta at t = 0, tb at t = 1
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
-def tableset_theta(kind, real, ro, index, io, wl, uniform, w0, step, nearest, mode, m, w,
-                   q, out):  # pragma: no cover - compiled
-    """Polar angles of photons (materials ``m``, wavelengths ``w``) at probabilities ``q``."""
+def tableset_theta(kind, real, head, guide, wl, uniform, w0, step, nearest, mode, m,
+                   w, q, out):  # pragma: no cover - compiled
+    """Polar angles of photons (materials ``m``, wavelengths ``w``) at probabilities ``q``.
+
+    ``head`` (rows, 4): each table's offset in ``real``, its guide's offset in ``guide``,
+    its interval count and its guide size (0: the uniform grid).
+    """
     n = q.size
     for c in prange((n + CHUNK - 1) // CHUNK):
+        rows = np.empty(BLOCK, np.int64)
+        weight = np.empty(BLOCK)
         a = c * CHUNK
-        cnt = min(n, a + CHUNK) - a
-        _tableset_theta_block(kind, real, ro, index, io, wl, uniform, w0, step, nearest,
-                              mode, m, w, a, q[a:a + cnt], out[a:a + cnt], cnt)
+        for b0 in range(a, min(n, a + CHUNK), BLOCK):
+            cnt = min(BLOCK, n - b0)
+            _tableset_theta_block(kind, real, head, guide, wl, uniform, w0, step,
+                                  nearest, mode, m, w, b0, q[b0:b0 + cnt], out[b0:b0 + cnt],
+                                  cnt, rows, weight)
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
-def tableset_directions(kind, real, ro, index, io, wl, uniform, w0, step, nearest, mode,
+def tableset_directions(kind, real, head, guide, wl, uniform, w0, step, nearest, mode,
                         m, w, incident, key, out):  # pragma: no cover - compiled
     """Scattered directions of photons (materials ``m``, wavelengths ``w``), uniforms drawn
     in the kernel (the streams of :func:`directions_fused`: angle, azimuth)."""
@@ -760,12 +798,14 @@ def tableset_directions(kind, real, ro, index, io, wl, uniform, w0, step, neares
         omc = np.empty(BLOCK)
         sn = np.empty(BLOCK)
         vec = np.empty((3, BLOCK))
+        rows = np.empty(BLOCK, np.int64)
+        weight = np.empty(BLOCK)
         a = c * CHUNK
         for b0 in range(a, min(n, a + CHUNK), BLOCK):
             mm = min(BLOCK, n - b0)
             _fill_uniforms(key, b0, u, mm, 2)
-            _tableset_theta_block(kind, real, ro, index, io, wl, uniform, w0, step, nearest,
-                                  mode, m, w, b0, u[0], sn, mm)
+            _tableset_theta_block(kind, real, head, guide, wl, uniform, w0, step,
+                                  nearest, mode, m, w, b0, u[0], sn, mm, rows, weight)
             for i in range(mm):
                 t, cc = half_angle_sin_cos(sn[i])
                 omc[i] = 2.0 * t * t

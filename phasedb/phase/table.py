@@ -463,7 +463,10 @@ class LookupTable(DistributionMixin):
         if nodes[0] < 0 or np.any(np.diff(nodes) < 0):
             raise ParameterError("table nodes must be non-decreasing from >= 0")
         top_value = one_minus_cos(theta_max) if self._m.kind == "mu" else theta_max
-        if raw[-1] > top_value * (1 + 1e-9):
+        # Nodes stored in float32 (a table set's) may sit half a float32 ulp above the value
+        # they were rounded from.
+        slack = max(1e-9, float(np.finfo(self.dtype).eps))
+        if raw[-1] > top_value * (1 + slack):
             raise ParameterError(
                 f"table nodes reach {raw[-1]:.17g}, beyond theta_max = {theta_max:.17g} rad"
                 + (" (as 1 - cos theta)" if self._m.kind == "mu" else "")

@@ -194,6 +194,8 @@ class TableSet:
         self._real = np.concatenate(reals)
         self._index = np.concatenate(indices)
         self._ro, self._io = ro, io
+        # The compiled core's row header: offset in real, guide offset, intervals, guide size.
+        self._head = np.stack([ro, io + 2, self._index[io], self._index[io + 1]], axis=1)
         self._K = self._index[io].astype(np.float64)  # intervals per row
         self._G = self._index[io + 1]
         self._any_guide = bool(np.any(self._G))
@@ -234,7 +236,7 @@ class TableSet:
                     f"material must be integer indices 0..{self.n_materials - 1} or names "
                     f"({', '.join(self.materials)}), got {bad!r} (dtype {a.dtype})"
                 )
-        a = a.astype(np.intp)
+        a = a.astype(np.intp, copy=False)
         if a.size and (a.min() < 0 or a.max() >= self.n_materials):
             bad = a[(a < 0) | (a >= self.n_materials)].ravel()[0]
             raise ParameterError(
@@ -374,7 +376,7 @@ class TableSet:
 
     def _compiled_args(self, between):
         mode = {None: 0, "nearest": 1, "interpolate": 2}[between]
-        return (self._kind_code, self._real, self._ro, self._index, self._io,
+        return (self._kind_code, self._real, self._head, self._index,
                 self.wavelengths_nm, self._uniform_step, float(self.wavelengths_nm[0]),
                 self._step, self._nearest, mode)
 
@@ -419,7 +421,7 @@ class TableSet:
         if extrapolate is not None and extrapolate != "clamp":  # checked in range too
             raise ParameterError(f"extrapolate must be None or 'clamp', got {extrapolate!r}")
         m = self.material_index(material)
-        w = numeric_array(wavelength_nm, "wavelength_nm").astype(np.float64)
+        w = numeric_array(wavelength_nm, "wavelength_nm").astype(np.float64, copy=False)
         shapes = (m.shape, w.shape) if q is None else (np.shape(q), m.shape, w.shape)
         try:
             shape = np.broadcast_shapes(*shapes)

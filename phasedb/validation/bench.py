@@ -539,9 +539,22 @@ def _mitsuba_llvm():
     return (mi, dr), None
 
 
+#: The propagation direction every direction row scatters about (phasedb and Mitsuba alike):
+#: oblique, so that neither side's frame reduces to an axis.
+PEER_INCIDENT = (0.36, -0.48, 0.8)
+
+
 def _mitsuba_samplers(mi, dr, n: int, table_values):
     """Timed callables: Mitsuba's tabphase (1000 values) and hg, direction + pdf, from
-    uniforms it is given (fresh each call, evaluated before the clock starts)."""
+    uniforms it is given (fresh each call, evaluated before the clock starts), and the
+    mean cosine of each one's directions about :data:`PEER_INCIDENT` (a check that the
+    directions were computed at all).
+
+    The interaction carries its shading frame, built from ``wi`` (the reversed propagation
+    direction, Mitsuba's convention) as an integrator does: without it, the frame is zero,
+    every direction comes out (0, 0, 0) and LLVM drops the direction's arithmetic, which
+    times the pdf alone.
+    """
     ctx = mi.PhaseFunctionContext(None)
     rng = np.random.default_rng(7)
     phases = {
@@ -549,11 +562,14 @@ def _mitsuba_samplers(mi, dr, n: int, table_values):
                                   "values": ",".join(repr(float(v)) for v in table_values)}),
         "hg": mi.load_dict({"type": "hg", "g": 0.9}),
     }
+    ux, uy, uz = PEER_INCIDENT
+    last = {}
 
-    def make(pf):
+    def make(name, pf):
         def run():
             si = dr.zeros(mi.MediumInteraction3f, n)
-            si.wi = mi.Vector3f(0.0, 0.0, 1.0)
+            si.wi = mi.Vector3f(-ux, -uy, -uz)
+            si.sh_frame = mi.Frame3f(si.wi)
             u1 = mi.Float(rng.random(n, dtype=np.float32))
             u2 = mi.Point2f(mi.Float(rng.random(n, dtype=np.float32)),
                             mi.Float(rng.random(n, dtype=np.float32)))
@@ -563,10 +579,17 @@ def _mitsuba_samplers(mi, dr, n: int, table_values):
             wo, _, pdf = pf.sample(ctx, si, u1, u2)
             dr.eval(wo, pdf)
             dr.sync_thread()  # the LLVM backend runs kernels asynchronously
-            return time.perf_counter() - t0
+            elapsed = time.perf_counter() - t0
+            last[name] = wo
+            return elapsed
         return run
 
-    return {k: make(pf) for k, pf in phases.items()}
+    def mean_cos(name):
+        wo = last[name]
+        return float(np.mean(np.asarray(wo.x) * ux + np.asarray(wo.y) * uy
+                             + np.asarray(wo.z) * uz))
+
+    return {k: make(k, pf) for k, pf in phases.items()}, mean_cos
 
 
 def _self_timed_best(fn, repeat: int) -> float:
@@ -596,7 +619,7 @@ def _bench_peers(quick: bool):
     rng = np.random.default_rng(12345)
     mat = rng.integers(0, 2, n)
     wl = rng.uniform(256.0, 546.0, n)
-    inc = np.array([0.0, 0.0, 1.0])
+    inc = np.array(PEER_INCIDENT)
     q, q2 = rng.random(n), rng.random(n)
     out = np.empty((n, 3))
     pt, ph = table.packed(), K.pack_phase(hg)
@@ -637,9 +660,17 @@ def _bench_peers(quick: bool):
     rate = {k: n / v for k, v in times.items()}
     mitsuba, why = _mitsuba_llvm()
     if mitsuba is not None:
-        mi_fns = _mitsuba_samplers(*mitsuba, n, np.linspace(1.0, 0.01, 1000))
+        values = np.linspace(1.0, 0.01, 1000)
+        mi_fns, mean_cos = _mitsuba_samplers(*mitsuba, n, values)
         for name, fn in mi_fns.items():
             fn()  # compiles the kernel
+        # Each sampler's mean cosine against its phase function's own (HG: g; the table:
+        # its values' density on the regular cos-theta grid), so a row that computed no
+        # directions is seen.
+        mu_grid = np.linspace(-1.0, 1.0, values.size)
+        expected = {"hg": 0.9, "tabphase": float(np.trapezoid(mu_grid * values, mu_grid)
+                                                 / np.trapezoid(values, mu_grid))}
+        check = {k: (mean_cos(k), v) for k, v in expected.items()}
         label = {"tabphase": "Mitsuba 3 llvm_ad_rgb tabphase (1000 values), direction + pdf",
                  "hg": "Mitsuba 3 llvm_ad_rgb hg, direction + pdf"}
         for name, fn in mi_fns.items():
@@ -671,13 +702,18 @@ def _bench_peers(quick: bool):
 
     res = {"n": n, "threads": int(numba.get_num_threads()), "compiled_core": core is not None,
            "per_s": rate, "ratios": ratios, "targets": dict(PEER_TARGETS),
-           "first_call_s": compile_s, "mitsuba": why or "llvm_ad_rgb"}
+           "first_call_s": compile_s, "mitsuba": why or "llvm_ad_rgb",
+           "mitsuba_mean_cos": None if mitsuba is None else
+           {k: {"measured": a, "expected": b} for k, (a, b) in check.items()}}
     lines = [f"N = {n} samples per call, best of {repeat} interleaved rounds, "
              f"{res['threads']} threads; compiled core: {'on' if core is not None else 'off'}",
              f"{'sampler':<66}{'M/s':>9}"]
     lines += [f"{k:<66}{v / 1e6:>9.1f}" for k, v in rate.items()]
     if why:
         lines.append(f"Mitsuba rows: {why}")
+    else:
+        lines.append("Mitsuba's directions, mean cosine (measured / expected): " + ", ".join(
+            f"{k} {a:.4f} / {b:.4f}" for k, (a, b) in check.items()))
     lines.append("ratios (target in brackets):")
     for k, v in ratios.items():
         tgt = PEER_TARGETS.get(k)
