@@ -239,7 +239,10 @@ _BYTES_PER_DIRECTION = 96
 
 
 def output_dtype(dtype) -> np.dtype:
-    """float64 (default) or float32 for sampled directions; ParameterError otherwise."""
+    """float64 (default, also for None) or float32 for sampled directions; ParameterError
+    otherwise."""
+    if dtype is None:
+        return np.dtype(np.float64)
     try:
         dt = np.dtype(dtype)
     except TypeError:
@@ -249,3 +252,52 @@ def output_dtype(dtype) -> np.dtype:
             f"dtype of the directions must be float64 or float32, got {dtype!r}"
         )
     return dt
+
+
+def direction_output(out, batch: tuple, dtype):
+    """The ``(out, dtype)`` a ``sample_directions`` call writes: a checked caller's buffer or
+    None, and the dtype of the result.
+
+    Parameters
+    ----------
+    out : None or ndarray
+        Where to write the directions: shape ``batch + (3,)``, float64 or float32,
+        C-contiguous and writeable (a buffer reused from call to call, as a renderer keeps
+        one, costs no allocation: a fresh (N, 3) array is zeroed page by page by the
+        operating system, which for float64 takes about as long as sampling into it).
+    batch : tuple
+        The call's batch shape.
+    dtype : None, float64 or float32
+        None: ``out``'s dtype, or float64 without ``out``.
+
+    Raises
+    ------
+    ParameterError
+        A buffer of another shape or dtype, not contiguous or read-only.
+    """
+    if out is None:
+        return None, output_dtype(dtype)
+    want = batch + (3,)
+    if not isinstance(out, np.ndarray):
+        raise ParameterError(f"out must be a numpy array of shape {want}, got {type(out).__name__}")
+    if out.shape != want:
+        raise ParameterError(f"out has shape {out.shape}; this call writes shape {want}")
+    dt = output_dtype(out.dtype)
+    if dtype is not None and output_dtype(dtype) != dt:
+        raise ParameterError(
+            f"out has dtype {dt.name} but dtype={np.dtype(dtype).name} was asked for; "
+            "pass one of them (out's dtype is used when dtype is left out)"
+        )
+    if not (out.flags.c_contiguous and out.flags.writeable):
+        raise ParameterError("out must be C-contiguous and writeable "
+                             "(np.empty(shape + (3,)) gives such an array)")
+    return out, dt
+
+
+def store_directions(out, directions: np.ndarray, dtype) -> np.ndarray:
+    """``directions`` (float64) in ``dtype``, written into ``out`` when one is given
+    (float32: each component rounded once)."""
+    if out is None:
+        return directions.astype(dtype, copy=False)
+    out[...] = directions
+    return out

@@ -113,3 +113,73 @@ def test_bad_incident_directions(incident, match):
 def test_shapes_that_do_not_broadcast():
     with pytest.raises(ParameterError, match="broadcast"):
         scatter_directions(np.ones((3, 3)), [0.1, 0.2], 0.0)
+
+
+# -- out=: directions written into the caller's buffer ---------------------------------------
+
+
+def _direction_samplers():
+    from phasedb.database.db import PhaseDB
+    from phasedb.phase.hg import HenyeyGreenstein, TwoTermHG
+    from phasedb.phase.table import LookupTable
+
+    table = LookupTable.from_profile(PhaseDB.open().profile("epidermis", 436))
+    return {"hg": HenyeyGreenstein(0.95), "tthg": TwoTermHG(0.9, -0.3, 0.8), "table": table}
+
+
+@pytest.mark.parametrize("name", ["hg", "tthg", "table"])
+@pytest.mark.parametrize("size", [(5, 7), 40_000])  # the numpy path and the compiled one
+def test_out_receives_the_same_directions(name, size):
+    dist = _direction_samplers()[name]
+    inc = np.array([0.36, -0.48, 0.8])
+    ref = dist.sample_directions(inc, size, rng=11)
+    for dtype in (np.float64, np.float32):
+        buf = np.full(np.shape(ref), np.nan, dtype=dtype)
+        got = dist.sample_directions(inc, size, rng=11, out=buf)
+        assert got is buf
+        np.testing.assert_array_equal(buf, ref.astype(dtype))
+        np.testing.assert_array_equal(
+            buf, dist.sample_directions(inc, size, rng=11, dtype=dtype, out=np.empty_like(buf)))
+
+
+def test_tableset_directions_into_out():
+    from phasedb.database.db import PhaseDB
+    from phasedb.phase.compiled import COMPILED_MIN_SAMPLES
+    from phasedb.scene.build import build_tables
+    from phasedb.scene.scene import Scene
+
+    ts = build_tables(Scene.from_toml(
+        'name = "o"\nwavelengths = [400, 436]\naccuracy = { cdf_error = 1e-3 }\n'
+        '[[materials]]\nname = "epi"\ntissue = "epidermis"\n', source="o.toml"), PhaseDB.open())
+    for n in (9, COMPILED_MIN_SAMPLES + 3):
+        w = np.linspace(400.0, 436.0, n)
+        ref = ts.directions([0.0, 0.0, 1.0], 0, w, rng=2)
+        buf = np.empty((n, 3), dtype=np.float32)
+        assert ts.directions([0.0, 0.0, 1.0], 0, w, rng=2, out=buf) is buf
+        np.testing.assert_array_equal(buf, ref.astype(np.float32))
+        with pytest.raises(ParameterError, match="shape"):
+            ts.directions([0.0, 0.0, 1.0], 0, w, rng=2, out=np.empty((n + 1, 3)))
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.empty((4, 3)), "shape"),
+    (np.empty((5, 2)), "shape"),
+    (np.empty((5, 3), dtype=np.int64), "float64 or float32"),
+    (np.empty((3, 5)).T, "C-contiguous"),
+    ([[0.0] * 3] * 5, "numpy array"),
+])
+def test_bad_out_is_refused_in_one_line(bad, match):
+    for dist in _direction_samplers().values():
+        with pytest.raises(ParameterError, match=match):
+            dist.sample_directions([0.0, 0.0, 1.0], 5, rng=1, out=bad)
+
+
+def test_read_only_out_and_dtype_mismatch_are_refused():
+    ro = np.empty((5, 3))
+    ro.flags.writeable = False
+    for dist in _direction_samplers().values():
+        with pytest.raises(ParameterError, match="writeable"):
+            dist.sample_directions([0.0, 0.0, 1.0], 5, rng=1, out=ro)
+        with pytest.raises(ParameterError, match="dtype float32 but dtype=float64"):
+            dist.sample_directions([0.0, 0.0, 1.0], 5, rng=1, dtype=np.float64,
+                                   out=np.empty((5, 3), dtype=np.float32))

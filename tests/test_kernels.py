@@ -10,6 +10,7 @@ import sys
 import mpmath
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 from numba import njit
 
 from phasedb import ParameterError
@@ -17,6 +18,7 @@ from phasedb.measured.profile import Profile
 from phasedb.phase import kernels as K
 from phasedb.geometry import scatter_directions_one_minus_cos
 from phasedb.phase.hg import HenyeyGreenstein, TwoTermHG
+from phasedb.phase.packing import MAX_SPLIT_CELLS, split_cells
 from phasedb.phase.table import TABLE_METHODS, LookupTable
 
 EPS = np.finfo(np.float64).eps
@@ -452,3 +454,56 @@ def test_vectorised_blocks_equal_the_scalar_steps(name):
     K.directions_from_uniforms(p.kind, p.real, p.index, n.reshape(1, 3), u[0], u[1], u[2], got)
     np.testing.assert_array_equal(got, _scalar_steps(p.kind, p.real, p.index, u[0], u[1],
                                                      u[2], n))
+
+
+# -- split cells: the table sets' one-comparison interval search ------------------------------
+
+def _interval(q_nodes, x):
+    """The largest j with q_j <= x (j <= K): what every table look-up must find."""
+    return np.minimum(np.searchsorted(q_nodes, x, side="right") - 1, q_nodes.size - 1)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(0.0, 1.0), min_size=0, max_size=40), st.integers(0, 2**32 - 1))
+def test_split_cells_find_every_interval_with_one_comparison(inner, seed):
+    q_nodes = np.unique(np.concatenate([[0.0, 1.0], inner]))
+    if len(inner) > 3:  # a duplicated breakpoint (a zero-width interval) now and then
+        q_nodes = np.sort(np.append(q_nodes, q_nodes[len(q_nodes) // 2]))
+    cell_j, cell_q, exact = split_cells(q_nodes)
+    G = cell_j.size - 1
+    assert G & (G - 1) == 0 and G >= 64
+    x = np.random.default_rng(seed).random(2000)
+    x = np.concatenate([x, q_nodes, np.nextafter(q_nodes, 0.0), np.nextafter(q_nodes, 2.0)])
+    x = np.clip(x, 0.0, 1.0)
+    c = np.floor(x * G).astype(np.int64)
+    j = cell_j[c] + (x >= cell_q[c])
+    if not exact:  # the walk the kernel then takes
+        nxt = np.append(q_nodes, np.inf)
+        while np.any(x >= nxt[j + 1]):
+            j = j + (x >= nxt[j + 1])
+    np.testing.assert_array_equal(j, _interval(q_nodes, x))
+
+
+def test_split_cells_say_when_no_grid_is_fine_enough():
+    q_nodes = np.array([0.0, 0.5, 0.5 + 1e-12, 0.5 + 2e-12, 1.0])
+    cell_j, cell_q, exact = split_cells(q_nodes)
+    assert not exact and cell_j.size - 1 == MAX_SPLIT_CELLS
+
+
+def test_tableset_walk_past_an_unsplit_cell_keeps_the_numpy_bits(db):
+    """Forcing the kernel's rare walk (``exact`` False) on every table changes nothing."""
+    from phasedb.phase.compiled import COMPILED_MIN_SAMPLES, numpy_only
+    from phasedb.scene.build import build_tables
+    from phasedb.scene.scene import Scene
+
+    ts = build_tables(Scene.from_toml(
+        'name = "w"\nwavelengths = [400, 436]\naccuracy = { cdf_error = 1e-3 }\n'
+        '[[materials]]\nname = "epi"\ntissue = "epidermis"\n', source="w.toml"), db)
+    assert ts._cells_exact
+    ts._cells_exact = False
+    n = COMPILED_MIN_SAMPLES + 9
+    rng = np.random.default_rng(8)
+    q, w = rng.random(n), rng.uniform(400.0, 436.0, n)
+    fast = ts.ppf(q, 0, w)
+    with numpy_only():
+        np.testing.assert_array_equal(fast, ts.ppf(q, 0, w))

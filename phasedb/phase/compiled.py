@@ -62,7 +62,8 @@ def compiled_if_ready(name: str):
     return fn if fn is not None and fn.signatures else None
 
 
-def compiled_directions(core, packed, n: np.ndarray, batch: tuple, rng, dtype) -> np.ndarray:
+def compiled_directions(core, packed, n: np.ndarray, batch: tuple, rng, dtype,
+                        out=None) -> np.ndarray:
     """Directions from the compiled core in one pass: uniforms, polar step, azimuth, vector.
 
     The uniforms come from the core's counter-based stream keyed by one draw from ``rng``
@@ -80,6 +81,8 @@ def compiled_directions(core, packed, n: np.ndarray, batch: tuple, rng, dtype) -
     dtype : float64 or float32
         float32: each component is the float64 result rounded once (relative error at most
         2^-24 per component); deviations from ``n`` below about 6e-8 rad are then lost.
+    out : ndarray, shape batch + (3,), optional
+        A checked buffer (:func:`phasedb.geometry.direction_output`) of ``dtype`` to write.
 
     Returns
     -------
@@ -90,6 +93,6 @@ def compiled_directions(core, packed, n: np.ndarray, batch: tuple, rng, dtype) -
         inc = n.reshape(1, 3)
     else:
         inc = np.ascontiguousarray(np.broadcast_to(n, batch + (3,))).reshape(count, 3)
-    out = np.empty((count, 3), dtype=dtype)
-    core.directions_fused(packed.kind, packed.real, packed.index, inc, stream_key(rng), out)
-    return out.reshape(batch + (3,))
+    flat = np.empty((count, 3), dtype=dtype) if out is None else out.reshape(count, 3)
+    core.directions_fused(packed.kind, packed.real, packed.index, inc, stream_key(rng), flat)
+    return flat.reshape(batch + (3,)) if out is None else out

@@ -73,7 +73,8 @@ import numpy as np
 
 from ..errors import ParameterError, ParameterTypeError
 from ..numerics import DistributionMixin, as_float, as_result, as_rng, check_probabilities, check_size
-from ..geometry import assemble_directions, batch_shape, output_dtype, unit_vectors
+from ..geometry import (assemble_directions, batch_shape, direction_output,
+                        store_directions, unit_vectors)
 from .compiled import COMPILED_MIN_SAMPLES, compiled_core, compiled_directions
 from .packing import pack_hg, pack_two_term_hg, register_packer
 
@@ -117,17 +118,17 @@ def _blockwise(fn, q):
     return out.reshape(q.shape)
 
 
-def _directions(dist, packed, incident, size, rng, dtype):
+def _directions(dist, packed, incident, size, rng, dtype, out):
     """``sample_directions`` of an HG distribution: compiled core for large calls, else
     ``dist._directions_numpy(n, batch, generator)``."""
     n = unit_vectors(incident)
     batch = batch_shape(n, size)
-    dtype = output_dtype(dtype)
+    out, dtype = direction_output(out, batch, dtype)
     gen = as_rng(rng)
     core = compiled_core() if int(np.prod(batch)) >= COMPILED_MIN_SAMPLES else None
     if core is not None:
-        return compiled_directions(core, packed, n, batch, gen, dtype)
-    return dist._directions_numpy(n, batch, gen).astype(dtype, copy=False)
+        return compiled_directions(core, packed, n, batch, gen, dtype, out)
+    return store_directions(out, dist._directions_numpy(n, batch, gen), dtype)
 
 
 class HenyeyGreenstein(DistributionMixin):
@@ -425,7 +426,7 @@ class HenyeyGreenstein(DistributionMixin):
         mu = _blockwise(self._cos_unchecked, q)
         return mu if mu.ndim else mu[()]
 
-    def sample_directions(self, incident, size=None, *, rng=None, dtype=np.float64):
+    def sample_directions(self, incident, size=None, *, rng=None, dtype=None, out=None):
         """Unit scattered directions about ``incident``, exact for sharply peaked lobes.
 
         The polar step gives ``1 - cos theta = 2 t^2`` and ``sin theta = 2 t c`` from the
@@ -448,15 +449,18 @@ class HenyeyGreenstein(DistributionMixin):
             Batch shape of the result; broadcast with ``incident.shape[:-1]``. None gives
             one direction per incident direction.
         rng : None, int or numpy.random.Generator
-        dtype : {numpy.float64, numpy.float32}, optional
+        dtype : {None, numpy.float64, numpy.float32}, optional
             float32: each component is the float64 direction rounded once (relative error
-            at most 2^-24).
+            at most 2^-24). None: ``out``'s dtype, else float64.
+        out : ndarray, shape (batch) + (3,), optional
+            A C-contiguous float64 or float32 buffer to write the directions into (reused
+            from call to call, it saves the allocation); it is returned.
 
         Returns
         -------
         ndarray, shape (batch) + (3,)
         """
-        return _directions(self, pack_hg(self.g), incident, size, rng, dtype)
+        return _directions(self, pack_hg(self.g), incident, size, rng, dtype, out)
 
     def _directions_numpy(self, n, batch, gen):
         q = gen.random(batch)
@@ -711,7 +715,7 @@ class TwoTermHG(DistributionMixin):
         b = self._c2.sample_cos(size, rng=gen)
         return np.where(pick, a, b)[()]
 
-    def sample_directions(self, incident, size=None, *, rng=None, dtype=np.float64):
+    def sample_directions(self, incident, size=None, *, rng=None, dtype=None, out=None):
         """Unit scattered directions about ``incident``: one lobe per sample, inverted exactly.
 
         Each sample draws three uniforms, in order: the angle's, the azimuth's and the
@@ -724,14 +728,15 @@ class TwoTermHG(DistributionMixin):
         incident : array_like, shape (..., 3)
         size : int or tuple of int, optional
         rng : None, int or numpy.random.Generator
-        dtype : {numpy.float64, numpy.float32}, optional
+        dtype : {None, numpy.float64, numpy.float32}, optional
+        out : ndarray, shape (batch) + (3,), optional
 
         Returns
         -------
         ndarray, shape (batch) + (3,)
         """
         return _directions(self, pack_two_term_hg(self.g1, self.g2, self.weight), incident,
-                           size, rng, dtype)
+                           size, rng, dtype, out)
 
     def _directions_numpy(self, n, batch, gen):
         q = gen.random(batch).reshape(-1)

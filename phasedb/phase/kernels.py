@@ -248,16 +248,27 @@ def _hg_scatter(g, q):  # pragma: no cover - compiled
 # read a table at offsets (ro, io) into flat arrays, so a table set's tables can share one.
 
 
+# Their indices are unsigned (np.uint64 throughout: a signed operand would turn the sum
+# into a float): numba wraps negative indices around, and the checks for it cost a compare
+# and a select per access, more than half of a look-up.
+_U1 = np.uint64(1)
+_U2 = np.uint64(2)
+_U3 = np.uint64(3)
+_U4 = np.uint64(4)
+
+
 @njit(cache=True, error_model="numpy", nogil=True, boundscheck=False, _nrt=False)
 def _interval_at(real, ro, index, io, q):  # pragma: no cover - compiled
     """The interval ``j`` of a continuous table holding ``q`` (``q_j <= q < q_(j+1)``)."""
-    T = index[io]
-    G = index[io + 1]
+    uio = np.uint64(io)
+    T = index[uio]
+    G = index[uio + _U1]
     if G == 0:
-        return int(q * T)
-    j = index[io + 2 + int(q * G)]
-    while q >= real[ro + 4 + 3 * j]:  # q_(j+1); a step or two (Chen-Asau guide)
-        j += 1
+        return np.uint64(q * T)
+    j = np.uint64(index[uio + _U2 + np.uint64(q * G)])
+    nxt = np.uint64(ro) + _U4
+    while q >= real[nxt + _U3 * j]:  # q_(j+1); a step or two (Chen-Asau guide)
+        j += _U1
     return j
 
 
@@ -265,22 +276,23 @@ def _interval_at(real, ro, index, io, q):  # pragma: no cover - compiled
 def table_value_at(real, ro, index, io, q):  # pragma: no cover - compiled
     """The read-out ``n[j] + (q - q_j) s[j]`` (angle or ``1 - cos``) of the table at (ro, io)."""
     j = _interval_at(real, ro, index, io, q)
-    k = ro + 1 + 3 * j  # the interval's (q_j, n_j, s_j)
-    return real[k + 1] + (q - real[k]) * real[k + 2]
+    k = np.uint64(ro) + _U1 + _U3 * j  # the interval's (q_j, n_j, s_j)
+    return real[k + _U1] + (q - real[k]) * real[k + _U2]
 
 
 @njit(cache=True, error_model="numpy", nogil=True, boundscheck=False, _nrt=False)
 def table_theta_at(kind, real, ro, index, io, q):  # pragma: no cover - compiled
     """Polar angle (radians) at ``q`` in [0, 1] of the table at offsets (ro, io)."""
+    uro = np.uint64(ro)
     if kind == KIND_TABLE_STEP:
-        return real[ro + 1 + int(q * index[io])]
+        return real[uro + _U1 + np.uint64(q * index[np.uint64(io)])]
     v = table_value_at(real, ro, index, io, q)
     if kind == KIND_TABLE_MU:
         v = 0.5 * v
         if v > 1.0:
             v = 1.0
         v = 2.0 * math.asin(math.sqrt(v))
-    return min(v, real[ro])
+    return min(v, real[uro])
 
 
 @njit(cache=True, error_model="numpy", nogil=True, boundscheck=False, _nrt=False)
@@ -561,13 +573,13 @@ def _direction_block(incident, start, u, m, omc, sn, vec, out):  # pragma: no co
             vx[i], vy[i], vz[i] = rotate_cs(ux, uy, uz, omc[i], sn[i], cp, sp)
     else:
         for i in range(m):
-            k = start + i
+            k = np.uint64(start + i)  # unsigned: no negative-index wrap-around checks
             vx[i], vy[i], vz[i] = incident[k, 0], incident[k, 1], incident[k, 2]
         for i in range(m):
             cp, sp = azimuth_cos_sin(xp[i])
             vx[i], vy[i], vz[i] = rotate_cs(vx[i], vy[i], vz[i], omc[i], sn[i], cp, sp)
     for i in range(m):
-        k = start + i
+        k = np.uint64(start + i)
         out[k, 0] = vx[i]
         out[k, 1] = vy[i]
         out[k, 2] = vz[i]
@@ -636,25 +648,25 @@ def theta_inplace(kind, real, index, q):  # pragma: no cover - compiled
     if kind == KIND_TABLE_STEP:
         T = index[0]
         for i in range(n):
-            q[i] = real[1 + int(q[i] * T)]
+            q[i] = real[_U1 + np.uint64(q[i] * T)]
     elif kind == KIND_TABLE_THETA and index[1] == 0:
         T = index[0]
         top = real[0]
         for i in range(n):
             x = q[i]
-            k = 1 + 3 * int(x * T)
-            q[i] = min(real[k + 1] + (x - real[k]) * real[k + 2], top)
+            k = _U1 + _U3 * np.uint64(x * T)
+            q[i] = min(real[k + _U1] + (x - real[k]) * real[k + _U2], top)
     elif kind == KIND_TABLE_THETA:
         T = index[0]
         G = index[1]
         top = real[0]
         for i in range(n):
             x = q[i]
-            j = index[2 + int(x * G)]
-            while x >= real[4 + 3 * j]:
-                j += 1
-            k = 1 + 3 * j
-            q[i] = min(real[k + 1] + (x - real[k]) * real[k + 2], top)
+            j = np.uint64(index[_U2 + np.uint64(x * G)])
+            while x >= real[_U4 + _U3 * j]:
+                j += _U1
+            k = _U1 + _U3 * j
+            q[i] = min(real[k + _U1] + (x - real[k]) * real[k + _U2], top)
     else:
         for i in range(n):
             q[i] = polar_angle(kind, real, index, q[i], 0.0)
@@ -715,18 +727,20 @@ def _tableset_rows(wl, uniform, w0, step, nearest, mode, m, w, first, count, row
 
 
 @njit(cache=True, error_model="numpy", nogil=True, boundscheck=False)
-def _tableset_theta_block(kind, real, head, guide, wl, uniform, w0, step, nearest,
-                          mode, m, w, first, q, out, count, rows,
+def _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uniform, w0,
+                          step, nearest, mode, m, w, first, q, out, count, rows,
                           weight):  # pragma: no cover - compiled
     """Angles of photons ``first .. first + count - 1`` at ``q[0 .. count - 1]`` into
     ``out[0 .. count - 1]``; ``rows`` and ``weight`` are scratch of ``count`` entries.
 
-    Both rows' look-ups are written out in one loop body (as calls, with their many
-    arguments, they cost more than the arithmetic), and the guide's search takes one
-    branch-free step before a loop that is almost never entered (a cell holds a breakpoint
-    for about a quarter of the photons: a loop whose trip count changes from photon to
-    photon would mispredict on those; one step more for all cost more than it saved).
-    The arithmetic of :func:`table_theta_at`: the same interval, the same bits.
+    ``head`` (rows, 3), uint64, holds each table's offset in ``real``, its offset in
+    ``index`` and its offset in ``cell_j`` / ``cell_q``; ``grid`` (rows, 2), float64, its
+    interval count and its split-cell count (0: the uniform grid ``floor(q T)``) (:func:`phasedb.phase.packing.split_cells`): the
+    interval is ``cell_j + (q >= cell_q)``, then (only where a table could not be split
+    finely enough, ``exact`` False) a walk that is never entered otherwise. Both rows'
+    look-ups are written out in one loop body: as calls, with their many arguments, they
+    cost more than the arithmetic. The arithmetic of :func:`table_theta_at`: the same
+    interval, the same bits.
     """
     _tableset_rows(wl, uniform, w0, step, nearest, mode, m, w, first, count, rows, weight)
     nxt = 1 if wl.size > 1 else 0
@@ -734,46 +748,53 @@ def _tableset_theta_block(kind, real, head, guide, wl, uniform, w0, step, neares
         for i in range(count):
             a = rows[i]
             x = q[i]
-            ta = table_theta_at(kind, real, head[a, 0], guide, head[a, 1] - 2, x)
-            tb = table_theta_at(kind, real, head[a + nxt, 0], guide, head[a + nxt, 1] - 2, x)
+            ta = table_theta_at(kind, real, int(head[a, 0]), index, int(head[a, 1]), x)
+            tb = table_theta_at(kind, real, int(head[a + nxt, 0]), index,
+                                int(head[a + nxt, 1]), x)
             t = weight[i]
             out[i] = ta * (1.0 - t) + tb * t  # exactly ta at t = 0, tb at t = 1
         return
+    # Unsigned indices throughout (see the table helpers above).
+    one, two, three = _U1, _U2, _U3
+    unxt = np.uint64(nxt)
     for i in range(count):
         x = q[i]
-        a = rows[i]
-        b = a + nxt
-        ra, ga, ta_n, ta_g = head[a, 0], head[a, 1], head[a, 2], head[a, 3]
-        rb, gb, tb_n, tb_g = head[b, 0], head[b, 1], head[b, 2], head[b, 3]
-        if ta_g == 0:
-            ja = int(x * ta_n)
+        a = np.uint64(rows[i])
+        b = a + unxt
+        ra, ca = head[a, 0], head[a, 2]
+        rb, cb = head[b, 0], head[b, 2]
+        na, ga = grid[a, 0], grid[a, 1]
+        nb, gb = grid[b, 0], grid[b, 1]
+        if ga == 0.0:
+            ja = np.uint64(x * na)
         else:
-            ja = guide[ga + int(x * ta_g)]
-            ja += x >= real[ra + 4 + 3 * ja]
-            while x >= real[ra + 4 + 3 * ja]:
-                ja += 1
-        if tb_g == 0:
-            jb = int(x * tb_n)
+            c = ca + np.uint64(x * ga)
+            ja = cell_j[c] + np.uint64(x >= cell_q[c])
+        if gb == 0.0:
+            jb = np.uint64(x * nb)
         else:
-            jb = guide[gb + int(x * tb_g)]
-            jb += x >= real[rb + 4 + 3 * jb]
-            while x >= real[rb + 4 + 3 * jb]:
-                jb += 1
-        ka = ra + 1 + 3 * ja
-        kb = rb + 1 + 3 * jb
-        ta = min(real[ka + 1] + (x - real[ka]) * real[ka + 2], real[ra])
-        tb = min(real[kb + 1] + (x - real[kb]) * real[kb + 2], real[rb])
+            c = cb + np.uint64(x * gb)
+            jb = cell_j[c] + np.uint64(x >= cell_q[c])
+        if not exact:
+            while ga != 0.0 and x >= real[ra + three * ja + _U4]:
+                ja += one
+            while gb != 0.0 and x >= real[rb + three * jb + _U4]:
+                jb += one
+        ka = ra + one + three * ja
+        kb = rb + one + three * jb
+        ta = min(real[ka + one] + (x - real[ka]) * real[ka + two], real[ra])
+        tb = min(real[kb + one] + (x - real[kb]) * real[kb + two], real[rb])
         t = weight[i]
         out[i] = ta * (1.0 - t) + tb * t  # exactly ta at t = 0, tb at t = 1
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
-def tableset_theta(kind, real, head, guide, wl, uniform, w0, step, nearest, mode, m,
-                   w, q, out):  # pragma: no cover - compiled
+def tableset_theta(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uniform, w0, step,
+                   nearest, mode, m, w, q, out):  # pragma: no cover - compiled
     """Polar angles of photons (materials ``m``, wavelengths ``w``) at probabilities ``q``.
 
-    ``head`` (rows, 4): each table's offset in ``real``, its guide's offset in ``guide``,
-    its interval count and its guide size (0: the uniform grid).
+    ``head``, ``grid``, ``index``, ``cell_j``, ``cell_q``, ``exact``: the packed tables and their
+    split cells (:func:`_tableset_theta_block`).
     """
     n = q.size
     for c in prange((n + CHUNK - 1) // CHUNK):
@@ -782,14 +803,15 @@ def tableset_theta(kind, real, head, guide, wl, uniform, w0, step, nearest, mode
         a = c * CHUNK
         for b0 in range(a, min(n, a + CHUNK), BLOCK):
             cnt = min(BLOCK, n - b0)
-            _tableset_theta_block(kind, real, head, guide, wl, uniform, w0, step,
-                                  nearest, mode, m, w, b0, q[b0:b0 + cnt], out[b0:b0 + cnt],
-                                  cnt, rows, weight)
+            _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, wl,
+                                  uniform, w0, step, nearest, mode, m, w, b0, q[b0:b0 + cnt],
+                                  out[b0:b0 + cnt], cnt, rows, weight)
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
-def tableset_directions(kind, real, head, guide, wl, uniform, w0, step, nearest, mode,
-                        m, w, incident, key, out):  # pragma: no cover - compiled
+def tableset_directions(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uniform, w0,
+                        step, nearest, mode, m, w, incident, key,
+                        out):  # pragma: no cover - compiled
     """Scattered directions of photons (materials ``m``, wavelengths ``w``), uniforms drawn
     in the kernel (the streams of :func:`directions_fused`: angle, azimuth)."""
     n = out.shape[0]
@@ -804,8 +826,9 @@ def tableset_directions(kind, real, head, guide, wl, uniform, w0, step, nearest,
         for b0 in range(a, min(n, a + CHUNK), BLOCK):
             mm = min(BLOCK, n - b0)
             _fill_uniforms(key, b0, u, mm, 2)
-            _tableset_theta_block(kind, real, head, guide, wl, uniform, w0, step,
-                                  nearest, mode, m, w, b0, u[0], sn, mm, rows, weight)
+            _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, wl,
+                                  uniform, w0, step, nearest, mode, m, w, b0, u[0], sn, mm,
+                                  rows, weight)
             for i in range(mm):
                 t, cc = half_angle_sin_cos(sn[i])
                 omc[i] = 2.0 * t * t

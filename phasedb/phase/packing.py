@@ -181,6 +181,53 @@ def pack_table(kind_name: str, q_nodes, values, theta_max: float, guide=None) ->
     return PackedPhase(KIND_TABLE_THETA, real, index)
 
 
+#: The finest split grid :func:`split_cells` tries (cells per table; 64 KiB of cells).
+MAX_SPLIT_CELLS = 1 << 12
+
+
+def split_cells(q_nodes) -> tuple:
+    """A power-of-two grid over q whose every cell needs at most one comparison.
+
+    For breakpoints ``q_0 = 0 <= q_1 <= ... <= q_K = 1``, cell ``c`` of ``G`` holds the
+    ``q`` with ``floor(q G) = c`` (exactly ``[c / G, (c + 1) / G)``: with ``G`` a power of
+    two, ``q G`` is exact). ``G`` is doubled from ``max(64, 4 K)`` until no cell holds more
+    than one breakpoint, so the interval of ``q`` (the largest ``j`` with ``q_j <= q``) is
+    ``cell_j[c] + (q >= cell_q[c])``: two loads that do not wait for each other, and no
+    search.
+
+    Parameters
+    ----------
+    q_nodes : array_like, shape (K + 1,)
+        Non-decreasing breakpoints from 0 to 1.
+
+    Returns
+    -------
+    cell_j : ndarray of int64, shape (G + 1,)
+        The interval holding each cell's left end (cell ``G`` is ``q = 1`` alone).
+    cell_q : ndarray of float64, shape (G + 1,)
+        The next breakpoint after it (+inf past the last).
+    exact : bool
+        False when even :data:`MAX_SPLIT_CELLS` cells leave one with two breakpoints (the
+        caller then walks on from ``cell_j + (q >= cell_q)``).
+    """
+    q = np.asarray(q_nodes, dtype=np.float64)
+    K = q.size - 1
+    nxt = np.append(q, np.inf)
+    G = 64
+    while G < 4 * K:
+        G *= 2
+    while True:
+        left = np.arange(G + 1, dtype=np.float64) / G
+        lo = np.searchsorted(q, left, side="right") - 1
+        # The interval of each cell's last double (just below the next cell's left end).
+        hi = np.searchsorted(q, np.nextafter(left[1:], 0.0), side="right") - 1
+        exact = bool(np.all(hi - lo[:-1] <= 1))
+        if exact or G >= MAX_SPLIT_CELLS:
+            lo = np.clip(lo, 0, K)
+            return lo.astype(np.int64), nxt[lo + 1].astype(np.float64), exact
+        G *= 2
+
+
 def stream_key(rng) -> np.uint64:
     """The 64-bit key of the compiled samplers' counter-based stream, drawn from ``rng``.
 

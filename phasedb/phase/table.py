@@ -955,7 +955,7 @@ class LookupTable(DistributionMixin):
         pts = pts[(pts >= 0) & (pts <= self.theta_max)]
         return float(np.max(np.abs(self.cdf(pts) - np.asarray(model.cdf(pts)))))
 
-    def sample_directions(self, incident, size=None, *, rng=None, dtype=np.float64):
+    def sample_directions(self, incident, size=None, *, rng=None, dtype=None, out=None):
         """Unit directions scattered about ``incident``: theta from the table, phi uniform.
 
         The same contract as :meth:`phasedb.phase.hg.HenyeyGreenstein.sample_directions`:
@@ -974,28 +974,33 @@ class LookupTable(DistributionMixin):
             Batch shape, broadcast with ``incident.shape[:-1]``; None gives one direction
             per incident direction.
         rng : None, int or numpy.random.Generator
-        dtype : {numpy.float64, numpy.float32}, optional
-            float32: each component is the float64 direction rounded once.
+        dtype : {None, numpy.float64, numpy.float32}, optional
+            float32: each component is the float64 direction rounded once. None: ``out``'s
+            dtype, else float64.
+        out : ndarray, shape (batch) + (3,), optional
+            A C-contiguous float64 or float32 buffer to write the directions into (reused
+            from call to call, it saves the allocation); it is returned.
 
         Returns
         -------
         ndarray, shape (batch) + (3,)
             Unit vectors with ``d . n = cos theta``.
         """
-        from ..geometry import batch_shape, output_dtype, scatter_directions, unit_vectors
+        from ..geometry import (batch_shape, direction_output, scatter_directions,
+                                store_directions, unit_vectors)
         from .compiled import compiled_directions
 
         n = unit_vectors(incident)
         batch = batch_shape(n, size)
-        dtype = output_dtype(dtype)
+        out, dtype = direction_output(out, batch, dtype)
         gen = as_rng(rng)
         core = compiled_core() if int(np.prod(batch)) >= COMPILED_MIN_SAMPLES else None
         if core is not None:
-            return compiled_directions(core, self.packed(), n, batch, gen, dtype)
+            return compiled_directions(core, self.packed(), n, batch, gen, dtype, out)
         theta = self.sample(batch, rng=gen)
         phi = (2.0 * np.pi) * gen.random(batch)
-        out = scatter_directions(np.broadcast_to(n, batch + (3,)), theta, phi)
-        return out.astype(dtype, copy=False)
+        d = scatter_directions(np.broadcast_to(n, batch + (3,)), theta, phi)
+        return store_directions(out, d, dtype)
 
     # -- presentation -------------------------------------------------------------------
     def to_dict(self) -> dict:

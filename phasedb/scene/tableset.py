@@ -56,7 +56,7 @@ from ..measured.profile import Profile
 from ..measured.store import atomic_write
 from ..numerics import as_rng, check_probabilities, check_size, numeric_array
 from ..phase.compiled import COMPILED_MIN_SAMPLES, compiled_core, compiled_if_ready
-from ..phase.packing import stream_key
+from ..phase.packing import split_cells, stream_key
 from ..phase.table import TABLE_METHODS, LookupTable, breakpoint_grid
 from ..spectral.interpolate import bracket
 from .accuracy import table_bin_error_pct, table_model_for
@@ -194,8 +194,27 @@ class TableSet:
         self._real = np.concatenate(reals)
         self._index = np.concatenate(indices)
         self._ro, self._io = ro, io
-        # The compiled core's row header: offset in real, guide offset, intervals, guide size.
-        self._head = np.stack([ro, io + 2, self._index[io], self._index[io + 1]], axis=1)
+        # The compiled core's row header: offsets in real and index, intervals, and the
+        # split cells of the guided tables (phasedb.phase.packing.split_cells).
+        cells_j, cells_q = [], []
+        n_cells, cell_at = np.zeros(M * W, np.int64), np.zeros(M * W, np.int64)
+        self._cells_exact = True
+        pos_c = 0
+        for r in range(M * W):
+            if self._index[io[r] + 1] == 0:  # the uniform grid: floor(q T), no cells
+                continue
+            T = int(self._index[io[r]])
+            cj, cq, exact = split_cells(self._real[ro[r] + 1: ro[r] + 2 + 3 * T: 3])
+            self._cells_exact &= exact
+            cells_j.append(cj)
+            cells_q.append(cq)
+            n_cells[r], cell_at[r] = cj.size - 1, pos_c
+            pos_c += cj.size
+        self._cell_j = (np.concatenate(cells_j) if cells_j else np.zeros(1, np.int64)).astype(np.uint64)
+        self._cell_q = np.concatenate(cells_q) if cells_q else np.zeros(1)
+        # Unsigned: the core's indices then need no negative-index wrap-around.
+        self._head = np.stack([ro, io, cell_at], axis=1).astype(np.uint64)
+        self._grid = np.stack([self._index[io], n_cells], axis=1).astype(np.float64)
         self._K = self._index[io].astype(np.float64)  # intervals per row
         self._G = self._index[io + 1]
         self._any_guide = bool(np.any(self._G))
@@ -376,8 +395,8 @@ class TableSet:
 
     def _compiled_args(self, between):
         mode = {None: 0, "nearest": 1, "interpolate": 2}[between]
-        return (self._kind_code, self._real, self._head, self._index,
-                self.wavelengths_nm, self._uniform_step, float(self.wavelengths_nm[0]),
+        return (self._kind_code, self._real, self._head, self._grid, self._index, self._cell_j,
+                self._cell_q, self._cells_exact, self.wavelengths_nm, self._uniform_step, float(self.wavelengths_nm[0]),
                 self._step, self._nearest, mode)
 
     def _evaluate(self, q, m, w, extrapolate, between):
@@ -476,7 +495,7 @@ class TableSet:
         return self._evaluate(q, m, w, extrapolate, between).reshape(shape)
 
     def directions(self, incident, material, wavelength_nm, *, rng=None, extrapolate=None,
-                   between=None, dtype=np.float64):
+                   between=None, dtype=None, out=None):
         """Unit scattered directions about ``incident``, one per photon.
 
         Calls of at least :data:`~phasedb.phase.compiled.COMPILED_MIN_SAMPLES` photons run
@@ -493,18 +512,21 @@ class TableSet:
         rng : None, int or numpy.random.Generator
         extrapolate, between
             As for :meth:`ppf`.
-        dtype : {numpy.float64, numpy.float32}, optional
+        dtype : {None, numpy.float64, numpy.float32}, optional
             float32: each component is the float64 direction rounded once (relative error at
-            most 2^-24).
+            most 2^-24). None: ``out``'s dtype, else float64.
+        out : ndarray, shape (broadcast shape) + (3,), optional
+            A C-contiguous float64 or float32 buffer to write the directions into (reused
+            from call to call, it saves the allocation); it is returned.
 
         Returns
         -------
         ndarray, shape (broadcast shape) + (3,)
             Unit vectors with ``d . n = cos(theta)``; the azimuth is uniform.
         """
-        from ..geometry import output_dtype, scatter_directions, unit_vectors
+        from ..geometry import (direction_output, scatter_directions, store_directions,
+                                unit_vectors)
 
-        dtype = output_dtype(dtype)
         rng = as_rng(rng)
         inc = np.asarray(incident, dtype=np.float64)
         if inc.ndim == 0 or inc.shape[-1] != 3:
@@ -513,6 +535,7 @@ class TableSet:
                                     np.shape(wavelength_nm))
         check_size(shape, "the photons' shape (incident, material, wavelength_nm broadcast)",
                    bytes_per_item=96)
+        out, dtype = direction_output(out, shape, dtype)
         m = np.broadcast_to(self.material_index(material), shape)
         w = np.broadcast_to(np.asarray(wavelength_nm, dtype=np.float64), shape)
         n = int(np.prod(shape))
@@ -526,15 +549,15 @@ class TableSet:
             nv = unit_vectors(inc)
             nv = nv.reshape(1, 3) if nv.ndim == 1 else np.ascontiguousarray(
                 np.broadcast_to(nv, shape + (3,))).reshape(-1, 3)
-            out = np.empty((n, 3), dtype=dtype)
+            flat = np.empty((n, 3), dtype=dtype) if out is None else out.reshape(n, 3)
             key = stream_key(rng)
-            core.tableset_directions(*self._compiled_args(between), mf, wf, nv, key, out)
-            return out.reshape(shape + (3,))
+            core.tableset_directions(*self._compiled_args(between), mf, wf, nv, key, flat)
+            return flat.reshape(shape + (3,)) if out is None else out
         theta = self.sample(m, w, rng=rng, extrapolate=extrapolate, between=between)
         phi = rng.random(shape) * (2.0 * np.pi)
-        out = scatter_directions(inc if inc.ndim == 1 else np.broadcast_to(inc, shape + (3,)),
-                                 theta, phi)
-        return out.astype(dtype, copy=False)
+        d = scatter_directions(inc if inc.ndim == 1 else np.broadcast_to(inc, shape + (3,)),
+                               theta, phi)
+        return store_directions(out, d, dtype)
 
     # -- records ---------------------------------------------------------------------------
     def records(self) -> list:

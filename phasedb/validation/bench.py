@@ -622,6 +622,7 @@ def _bench_peers(quick: bool):
     inc = np.array(PEER_INCIDENT)
     q, q2 = rng.random(n), rng.random(n)
     out = np.empty((n, 3))
+    out32 = np.empty((n, 3), dtype=np.float32)
     pt, ph = table.packed(), K.pack_phase(hg)
     inc1 = inc.reshape(1, 3)
     empty = np.zeros(0)
@@ -634,15 +635,25 @@ def _bench_peers(quick: bool):
             lambda: K.stream_uniforms_into(key, u2),
         "ceiling: isotropic directions (azimuth and rotation)":
             lambda: K.directions_fused(piso.kind, piso.real, piso.index, inc1, key, out),
+        "ceiling: isotropic directions, float32 out":
+            lambda: K.directions_fused(piso.kind, piso.real, piso.index, inc1, key, out32),
         "ceiling: writing the (N, 3) float64 output alone (fill)": lambda: out.fill(0.5),
         "table theta (sample)": lambda: table.sample(n, rng=rng),
         "table directions (sample_directions)": lambda: table.sample_directions(inc, n, rng=rng),
+        "table directions into a reused out= buffer": lambda: table.sample_directions(
+            inc, n, rng=rng, out=out),
+        "table directions, float32, reused out= (as Mitsuba's)":
+            lambda: table.sample_directions(inc, n, rng=rng, out=out32),
         "table directions from given uniforms": lambda: K.directions_from_uniforms(
             pt.kind, pt.real, pt.index, inc1, q, q2, empty, out),
         "table directions, float32 output (as Mitsuba's)": lambda: table.sample_directions(
             inc, n, rng=rng, dtype=np.float32),
         "HG theta (sample)": lambda: hg.sample(n, rng=rng),
         "HG directions (sample_directions)": lambda: hg.sample_directions(inc, n, rng=rng),
+        "HG directions into a reused out= buffer": lambda: hg.sample_directions(
+            inc, n, rng=rng, out=out),
+        "HG directions, float32, reused out= (as Mitsuba's)": lambda: hg.sample_directions(
+            inc, n, rng=rng, out=out32),
         "HG directions from given uniforms": lambda: K.directions_from_uniforms(
             ph.kind, ph.real, ph.index, inc1, q, q2, empty, out),
         "HG directions, float32 output (as Mitsuba's)": lambda: hg.sample_directions(
@@ -650,6 +661,8 @@ def _bench_peers(quick: bool):
         "table set theta, mixed (sample)": lambda: ts.sample(mat, wl, rng=rng),
         "table set theta, mixed, given uniforms (ppf)": lambda: ts.ppf(q, mat, wl),
         "table set directions, mixed": lambda: ts.directions(inc, mat, wl, rng=rng),
+        "table set directions, mixed, float32, reused out=": lambda: ts.directions(
+            inc, mat, wl, rng=rng, out=out32),
     }
     compile_s = {}
     for name, fn in fns.items():  # warm-up: first calls compile or load the core
@@ -693,6 +706,16 @@ def _bench_peers(quick: bool):
         else rate["HG directions, float32 output (as Mitsuba's)"] / mhg,
         "table_directions_float32_vs_tabphase": None if tab is None
         else rate["table directions, float32 output (as Mitsuba's)"] / tab,
+        "table_directions_float32_out_vs_tabphase": None if tab is None
+        else rate["table directions, float32, reused out= (as Mitsuba's)"] / tab,
+        "hg_directions_float32_out_vs_mitsuba_hg": None if mhg is None
+        else rate["HG directions, float32, reused out= (as Mitsuba's)"] / mhg,
+        "tableset_directions_float32_out_vs_tabphase": None if tab is None
+        else rate["table set directions, mixed, float32, reused out="] / tab,
+        "isotropic_float32_ceiling_vs_mitsuba_hg": None if mhg is None
+        else rate["ceiling: isotropic directions, float32 out"] / mhg,
+        "isotropic_float32_ceiling_vs_tabphase": None if tab is None
+        else rate["ceiling: isotropic directions, float32 out"] / tab,
         "tableset_theta_vs_uniforms": rate["table set theta, mixed (sample)"] / uni,
         "tableset_directions_vs_tabphase": None if tab is None
         else rate["table set directions, mixed"] / tab,
