@@ -358,3 +358,29 @@ def test_compiled_core_matches_numpy_for_every_table_kind(db, method, wl):
         with numpy_only():
             slow = ts.ppf(q, m, w, between=between)
         np.testing.assert_array_equal(fast, slow)
+
+
+def test_large_samples_come_from_the_core_stream(built):
+    """Large calls draw their uniforms in the core: reproducible by seed, independent of the
+    thread count, and the ppf of that stream to the last bit."""
+    import numba
+
+    from phasedb.phase import kernels as K
+    from phasedb.phase.compiled import COMPILED_MIN_SAMPLES
+    from phasedb.phase.packing import stream_key
+
+    n = COMPILED_MIN_SAMPLES + 31
+    rng = np.random.default_rng(3)
+    m = rng.integers(0, built.n_materials, n)
+    w = rng.uniform(built.wavelengths_nm[0], built.wavelengths_nm[-1], n)
+    got = built.sample(m, w, rng=12)
+    u = K.stream_uniforms(stream_key(np.random.default_rng(12)), n, 1)[0]
+    np.testing.assert_array_equal(got, built.ppf(u, m, w))
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        np.testing.assert_array_equal(built.sample(m, w, rng=12), got)
+    finally:
+        numba.set_num_threads(before)
+    np.testing.assert_array_equal(built.sample(m, w, rng=12, between="nearest"),
+                                  built.ppf(u, m, w, between="nearest"))

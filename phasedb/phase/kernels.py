@@ -809,6 +809,25 @@ def tableset_theta(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uni
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
+def tableset_sample(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uniform, w0,
+                    step, nearest, mode, m, w, key, out):  # pragma: no cover - compiled
+    """:func:`tableset_theta` at uniforms the kernel draws: one per photon, the stream of
+    :func:`stream_uniforms` with one uniform per sample."""
+    n = out.size
+    for c in prange((n + CHUNK - 1) // CHUNK):
+        u = np.empty((1, BLOCK))
+        rows = np.empty(BLOCK, np.int64)
+        weight = np.empty(BLOCK)
+        a = c * CHUNK
+        for b0 in range(a, min(n, a + CHUNK), BLOCK):
+            cnt = min(BLOCK, n - b0)
+            _fill_uniforms(key, b0, u, cnt, 1)
+            _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, wl,
+                                  uniform, w0, step, nearest, mode, m, w, b0, u[0],
+                                  out[b0:b0 + cnt], cnt, rows, weight)
+
+
+@njit(cache=True, error_model="numpy", nogil=True, parallel=True)
 def tableset_directions(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uniform, w0,
                         step, nearest, mode, m, w, incident, key,
                         out):  # pragma: no cover - compiled

@@ -393,6 +393,13 @@ class TableSet:
         np.minimum(out, np.take(self._tmax, rows), out=out)
         return out
 
+    @staticmethod
+    def _check_between(between):
+        if between not in (None, "interpolate", "nearest"):
+            raise ParameterError(
+                f"between must be None, 'interpolate' or 'nearest', got {between!r}"
+            )
+
     def _compiled_args(self, between):
         mode = {None: 0, "nearest": 1, "interpolate": 2}[between]
         return (self._kind_code, self._real, self._head, self._grid, self._index, self._cell_j,
@@ -404,10 +411,7 @@ class TableSet:
         m = np.ascontiguousarray(m, dtype=np.intp).ravel()
         w = np.ascontiguousarray(w, dtype=np.float64).ravel()
         self._check_range(w, extrapolate)
-        if between not in (None, "interpolate", "nearest"):
-            raise ParameterError(
-                f"between must be None, 'interpolate' or 'nearest', got {between!r}"
-            )
+        self._check_between(between)
         out = np.empty(q.size)
         theta = None
         if self.kind != "mu":
@@ -483,14 +487,32 @@ class TableSet:
         return out
 
     def sample(self, material, wavelength_nm, *, rng=None, extrapolate=None, between=None):
-        """Draw one scattering angle (radians) per photon: ``ppf(rng.random(shape), ...)``.
+        """Draw one scattering angle (radians) per photon, by inversion of its table(s).
 
-        ``material`` and ``wavelength_nm`` are broadcast to the photons' shape; equal to
-        ``ppf(rng.random(shape), material, wavelength_nm)`` for the same generator state.
+        ``material`` and ``wavelength_nm`` are broadcast to the photons' shape. Below
+        :data:`~phasedb.phase.compiled.COMPILED_MIN_SAMPLES` photons (and for tables linear
+        in ``1 - cos theta``) this is ``ppf(rng.random(shape), material, wavelength_nm)``
+        for the same generator state. Larger calls run in one multi-threaded pass of the
+        compiled core, which draws the uniforms itself from its counter-based stream keyed
+        by one draw from ``rng`` (as :meth:`directions` does): the same seed gives the same
+        angles whatever the number of threads, and they are
+        ``ppf(stream_uniforms(stream_key(rng), n, 1)[0], ...)`` (:mod:`phasedb.phase.kernels`)
+        to the last bit.
         """
         shape, m, w = self._broadcast(None, material, wavelength_nm, extrapolate)
         check_size(shape, "the photons' shape (material, wavelength_nm broadcast)", bytes_per_item=40)
         m, w = np.broadcast_to(m, shape), np.broadcast_to(w, shape)
+        n = int(np.prod(shape))
+        core = compiled_core() if n >= COMPILED_MIN_SAMPLES and self.kind != "mu" else None
+        if core is not None:
+            mf = np.ascontiguousarray(m, dtype=np.intp).ravel()
+            wf = np.ascontiguousarray(w, dtype=np.float64).ravel()
+            self._check_range(wf, extrapolate)
+            self._check_between(between)
+            out = np.empty(n)
+            core.tableset_sample(*self._compiled_args(between), mf, wf, stream_key(as_rng(rng)),
+                                 out)
+            return out.reshape(shape)
         q = as_rng(rng).random(shape)
         return self._evaluate(q, m, w, extrapolate, between).reshape(shape)
 
