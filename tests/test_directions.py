@@ -137,9 +137,15 @@ def test_out_receives_the_same_directions(name, size):
         buf = np.full(np.shape(ref), np.nan, dtype=dtype)
         got = dist.sample_directions(inc, size, rng=11, out=buf)
         assert got is buf
-        np.testing.assert_array_equal(buf, ref.astype(dtype))
+        np.testing.assert_array_equal(buf, dist.sample_directions(inc, size, rng=11, dtype=dtype))
         np.testing.assert_array_equal(
             buf, dist.sample_directions(inc, size, rng=11, dtype=dtype, out=np.empty_like(buf)))
+        if dtype == np.float64 or np.prod(size) < 32768:  # small float32 calls round once
+            np.testing.assert_array_equal(buf, ref.astype(dtype))
+        else:  # the compiled single-precision pipeline, within its bound
+            from phasedb.phase.kernels import FLOAT32_DIRECTION_ERROR
+
+            assert np.max(np.abs(buf - ref)) <= FLOAT32_DIRECTION_ERROR
 
 
 def test_tableset_directions_into_out():
@@ -153,10 +159,10 @@ def test_tableset_directions_into_out():
         '[[materials]]\nname = "epi"\ntissue = "epidermis"\n', source="o.toml"), PhaseDB.open())
     for n in (9, COMPILED_MIN_SAMPLES + 3):
         w = np.linspace(400.0, 436.0, n)
-        ref = ts.directions([0.0, 0.0, 1.0], 0, w, rng=2)
+        ref = ts.directions([0.0, 0.0, 1.0], 0, w, rng=2, dtype=np.float32)
         buf = np.empty((n, 3), dtype=np.float32)
         assert ts.directions([0.0, 0.0, 1.0], 0, w, rng=2, out=buf) is buf
-        np.testing.assert_array_equal(buf, ref.astype(np.float32))
+        np.testing.assert_array_equal(buf, ref)
         with pytest.raises(ParameterError, match="shape"):
             ts.directions([0.0, 0.0, 1.0], 0, w, rng=2, out=np.empty((n + 1, 3)))
 

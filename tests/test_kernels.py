@@ -313,6 +313,51 @@ def _tables_by_name():
     return out + [LookupTable.from_profile(p, method=m, size=997) for m in TABLE_METHODS]
 
 
+@pytest.mark.parametrize("name", list(PACKS))
+def test_float32_pipeline_within_its_bound_of_float64(name):
+    """directions_fused32 (single precision after the polar factors) against the float64
+    directions of the same stream: every kind, incident along each axis, oblique, nearly
+    antiparallel and per sample; unit length to the same bound; thread count immaterial."""
+    import numba
+
+    p = PACKS[name]
+    key = np.uint64(0x5EED)
+    incs = [np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, -1.0]]),
+            np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, -1.0, 0.0]]),
+            np.array([[0.36, -0.48, 0.8]]),
+            np.ascontiguousarray(_incidents()[np.arange(N_FUSED) % 11])]
+    worst = 0.0
+    for inc in incs:
+        a, b = np.empty((N_FUSED, 3)), np.empty((N_FUSED, 3), dtype=np.float32)
+        K.directions_fused(p.kind, p.real, p.index, inc, key, a)
+        K.directions_fused32(p.kind, p.real, p.index, inc, key, b)
+        worst = max(worst, float(np.max(np.abs(b - a))))
+        norm = np.linalg.norm(b.astype(np.float64), axis=1)
+        assert np.max(np.abs(norm - 1.0)) <= 2 * K.FLOAT32_DIRECTION_ERROR
+    assert worst <= K.FLOAT32_DIRECTION_ERROR
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        c = np.empty((N_FUSED, 3), dtype=np.float32)
+        K.directions_fused32(p.kind, p.real, p.index, incs[-1], key, c)
+    finally:
+        numba.set_num_threads(before)
+    K.directions_fused32(p.kind, p.real, p.index, incs[-1], key, b)
+    assert np.array_equal(b, c)
+
+
+def test_float32_needle_directions_keep_their_angle():
+    """A needle lobe (g = 1 - 1e-12) through the float32 pipeline: the angle to the
+    incident direction stays what float32 can hold (below about 1e-3 rad, as in float64)."""
+    p = PACKS["hg-needle"]
+    inc = np.array([[0.0, 0.0, 1.0]])
+    a, b = np.empty((N_FUSED, 3)), np.empty((N_FUSED, 3), dtype=np.float32)
+    K.directions_fused(p.kind, p.real, p.index, inc, np.uint64(4), a)
+    K.directions_fused32(p.kind, p.real, p.index, inc, np.uint64(4), b)
+    # the transverse components carry the deviation: relative to float32 resolution
+    np.testing.assert_allclose(b[:, :2], a[:, :2], rtol=1e-5, atol=1e-12)
+
+
 def test_float32_output_is_the_float64_directions_rounded_once():
     p = PACKS["hg-needle"]
     inc = np.array([[0.0, 0.0, 1.0]])

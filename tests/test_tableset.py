@@ -328,8 +328,10 @@ def test_large_calls_run_the_compiled_core_with_the_numpy_bits(built):
     u = K.stream_uniforms(stream_key(np.random.default_rng(5)), n, 2)
     ref = scatter_directions(inc, built.ppf(u[0], m, w), 2 * np.pi * u[1])
     assert np.max(np.abs(d - ref)) <= 4 * np.finfo(np.float64).eps
+    # float32: the core's single-precision pipeline, within its stated bound of float64
     d32 = built.directions(inc, m, w, rng=5, dtype=np.float32)
-    np.testing.assert_array_equal(d32, d.astype(np.float32))
+    assert d32.dtype == np.float32
+    assert np.max(np.abs(d32 - d)) <= K.FLOAT32_DIRECTION_ERROR
 
 
 @pytest.mark.parametrize("method, wl", [("linear", "436"), ("published", "280, 302, 400"),

@@ -79,8 +79,10 @@ def compiled_directions(core, packed, n: np.ndarray, batch: tuple, rng, dtype,
     batch : tuple
     rng : numpy.random.Generator
     dtype : float64 or float32
-        float32: each component is the float64 result rounded once (relative error at most
-        2^-24 per component); deviations from ``n`` below about 6e-8 rad are then lost.
+        float32: the core's single-precision pipeline (:func:`phasedb.phase.kernels.
+        directions_fused32`), each component within ``FLOAT32_DIRECTION_ERROR`` (12
+        float32 ulps of 1, 7.2e-7) of the float64 direction of the same uniforms;
+        deviations from ``n`` below about 6e-8 rad are lost to float32 itself.
     out : ndarray, shape batch + (3,), optional
         A checked buffer (:func:`phasedb.geometry.direction_output`) of ``dtype`` to write.
 
@@ -94,5 +96,6 @@ def compiled_directions(core, packed, n: np.ndarray, batch: tuple, rng, dtype,
     else:
         inc = np.ascontiguousarray(np.broadcast_to(n, batch + (3,))).reshape(count, 3)
     flat = np.empty((count, 3), dtype=dtype) if out is None else out.reshape(count, 3)
-    core.directions_fused(packed.kind, packed.real, packed.index, inc, stream_key(rng), flat)
+    fused = core.directions_fused32 if flat.dtype == np.float32 else core.directions_fused
+    fused(packed.kind, packed.real, packed.index, inc, stream_key(rng), flat)
     return flat.reshape(batch + (3,)) if out is None else out

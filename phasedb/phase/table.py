@@ -975,8 +975,10 @@ class LookupTable(DistributionMixin):
             per incident direction.
         rng : None, int or numpy.random.Generator
         dtype : {None, numpy.float64, numpy.float32}, optional
-            float32: each component is the float64 direction rounded once. None: ``out``'s
-            dtype, else float64.
+            float32: small calls round the float64 direction once; compiled calls run the
+            core's single-precision pipeline, each component within 7.2e-7 (12 float32
+            ulps of 1, ``kernels.FLOAT32_DIRECTION_ERROR``) of the float64 direction of
+            the same uniforms. None: ``out``'s dtype, else float64.
         out : ndarray, shape (batch) + (3,), optional
             A C-contiguous float64 or float32 buffer to write the directions into (reused
             from call to call, it saves the allocation); it is returned.

@@ -535,8 +535,10 @@ class TableSet:
         extrapolate, between
             As for :meth:`ppf`.
         dtype : {None, numpy.float64, numpy.float32}, optional
-            float32: each component is the float64 direction rounded once (relative error at
-            most 2^-24). None: ``out``'s dtype, else float64.
+            float32: small calls round the float64 direction once; compiled calls run the
+            core's single-precision pipeline, each component within 7.2e-7 (12 float32
+            ulps of 1, ``kernels.FLOAT32_DIRECTION_ERROR``) of the float64 direction of
+            the same uniforms. None: ``out``'s dtype, else float64.
         out : ndarray, shape (broadcast shape) + (3,), optional
             A C-contiguous float64 or float32 buffer to write the directions into (reused
             from call to call, it saves the allocation); it is returned.
@@ -573,7 +575,9 @@ class TableSet:
                 np.broadcast_to(nv, shape + (3,))).reshape(-1, 3)
             flat = np.empty((n, 3), dtype=dtype) if out is None else out.reshape(n, 3)
             key = stream_key(rng)
-            core.tableset_directions(*self._compiled_args(between), mf, wf, nv, key, flat)
+            fused = (core.tableset_directions32 if flat.dtype == np.float32
+                     else core.tableset_directions)
+            fused(*self._compiled_args(between), mf, wf, nv, key, flat)
             return flat.reshape(shape + (3,)) if out is None else out
         theta = self.sample(m, w, rng=rng, extrapolate=extrapolate, between=between)
         phi = rng.random(shape) * (2.0 * np.pi)

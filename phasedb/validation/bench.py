@@ -636,7 +636,7 @@ def _bench_peers(quick: bool):
         "ceiling: isotropic directions (azimuth and rotation)":
             lambda: K.directions_fused(piso.kind, piso.real, piso.index, inc1, key, out),
         "ceiling: isotropic directions, float32 out":
-            lambda: K.directions_fused(piso.kind, piso.real, piso.index, inc1, key, out32),
+            lambda: K.directions_fused32(piso.kind, piso.real, piso.index, inc1, key, out32),
         "ceiling: writing the (N, 3) float64 output alone (fill)": lambda: out.fill(0.5),
         "table theta (sample)": lambda: table.sample(n, rng=rng),
         "table directions (sample_directions)": lambda: table.sample_directions(inc, n, rng=rng),
