@@ -411,7 +411,7 @@ def test_sample_directions_large_calls(sc436):
     u = K.stream_uniforms(stream_key(np.random.default_rng(5)), n, 2)
     np.testing.assert_allclose(d[:, 2], np.cos(t.ppf(u[0])), rtol=0, atol=4e-16)
     d32 = t.sample_directions([0.0, 0.0, 1.0], n, rng=5, dtype=np.float32)
-    assert d32.dtype == np.float32
-    np.testing.assert_array_equal(d32, d.astype(np.float32))
+    assert d32.dtype == np.float32  # the single-precision pipeline, within its bound
+    assert np.max(np.abs(d32 - d)) <= K.FLOAT32_DIRECTION_ERROR
     with pytest.raises(ParameterError, match="float64 or float32"):
         t.sample_directions([0.0, 0.0, 1.0], 3, dtype=np.int32)
