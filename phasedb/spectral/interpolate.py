@@ -14,7 +14,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-__all__ = ["bracket", "linear", "SCORE_INTERPOLATIONS"]
+__all__ = ["bracket", "linear", "SCORE_INTERPOLATIONS", "SCORE_SUPPORT"]
 
 
 def bracket(grid_nm: np.ndarray, query_nm: np.ndarray):
@@ -76,3 +76,10 @@ def _pchip(wavelengths_nm: np.ndarray, scores: np.ndarray) -> Callable:
 SCORE_INTERPOLATIONS: Mapping[str, Callable] = MappingProxyType(
     {"linear": _linear, "pchip": _pchip}
 )
+
+#: Local score interpolations: name -> ``s`` such that the value in the interval between
+#: nodes ``j`` and ``j + 1`` is the same (to the last bit) when the interpolant is built on
+#: the nodes ``j - s .. j + 1 + s`` only. Linear uses the interval's two nodes; PCHIP's
+#: derivative at a node uses its two neighbours (one is enough each side; two are kept).
+#: Leave-one-out folds use it to avoid building the interpolant on every node.
+SCORE_SUPPORT: Mapping[str, int] = MappingProxyType({"linear": 1, "pchip": 2})

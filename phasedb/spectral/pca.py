@@ -55,7 +55,7 @@ import numpy as np
 from ..errors import ParameterError, WavelengthError, unknown_name_error
 from ..numerics import lookup
 from .cumulative import RESOLUTION, fractions, rms, rms_bin_error_pct, valid_cumulative
-from .interpolate import SCORE_INTERPOLATIONS, bracket
+from .interpolate import SCORE_INTERPOLATIONS, SCORE_SUPPORT, bracket
 
 __all__ = [
     "SpectralPCA",
@@ -359,14 +359,36 @@ class SpectralPCA:
         -------
         self
         """
+        rep, eps, _ = self._check_params()
+        w, c = check_training(wavelengths_nm, cumulative)
+        x = rep.forward(c, eps)
+        self._fit_checked(w, c, x)
+        rec, repaired = self.inverse_transform(self.scores_, return_repaired=True)
+        self.profile_error_pct_ = 100.0 * np.max(np.abs(rec - c), axis=1)
+        self.reconstruction_error_pct_ = float(np.max(self.profile_error_pct_))
+        self.n_repaired_ = int(np.count_nonzero(repaired))
+        self.training_rms_pct_ = rms_bin_error_pct(rec, c)
+        self.loo_wavelengths_nm_ = np.empty(0)
+        self.loo_rms_pct_ = np.empty(0)
+        inner = self._held_out(w.size)
+        if inner.size:
+            self.loo_wavelengths_nm_ = w[inner]
+            self.loo_rms_pct_ = self._loo_rms_pct(w, c, x, inner)
+        self.loo_summary_pct_ = rms(self.loo_rms_pct_)
+        return self
+
+    def _fit_checked(self, w: np.ndarray, c: np.ndarray, x: np.ndarray) -> None:
+        """Components, scores and the number kept, from checked training data.
+
+        ``w`` (n,) increasing, ``c`` (n, m) as :func:`check_training` returns them, ``x``
+        their representation (n, m). Sets the fitted state only (no training errors).
+        """
         from sklearn.decomposition import PCA
 
-        rep, eps, tol = self._check_params()
-        w, c = check_training(wavelengths_nm, cumulative)
+        _, _, tol = self._check_params()
         n, m = c.shape
         k_max = min(n - 1, m)
         request = _check_n_components(self.n_components, k_max, n, m)
-        x = rep.forward(c, eps)
         pca = PCA(n_components=k_max, svd_solver="full").fit(x)
         scores = pca.transform(x)
         self._set_state(
@@ -380,23 +402,31 @@ class SpectralPCA:
         k = request
         if request == "auto":
             for k in range(1, k_max + 1):
-                if self._max_error_pct(c, k) <= tol:
+                if self._within_tol(c, k, tol):
                     break
         self._truncate(k)
-        rec, repaired = self.inverse_transform(self.scores_, return_repaired=True)
-        self.profile_error_pct_ = 100.0 * np.max(np.abs(rec - c), axis=1)
-        self.reconstruction_error_pct_ = float(np.max(self.profile_error_pct_))
-        self.n_repaired_ = int(np.count_nonzero(repaired))
-        self.training_rms_pct_ = rms_bin_error_pct(rec, c)
-        self.loo_wavelengths_nm_ = np.empty(0)
-        self.loo_rms_pct_ = np.empty(0)
-        inner = self._held_out(n)
-        if inner.size:
-            params = dict(self.get_params(), cross_validate=False)
-            self.loo_wavelengths_nm_ = w[inner]
-            self.loo_rms_pct_ = holdout_rms_pct(w, c, pca_predictor, inner, pca_params=params)
-        self.loo_summary_pct_ = rms(self.loo_rms_pct_)
-        return self
+
+    def _loo_rms_pct(self, w, c, x, held_out) -> np.ndarray:
+        """:func:`holdout_rms_pct` of :func:`pca_predictor` on checked data, computed faster.
+
+        The same numbers to the last bit (tests/test_build_speed.py): a fold's training rows
+        are already checked and sorted (:func:`check_training` would return them unchanged)
+        and their representation is ``x`` without the held-out row (it is computed row by
+        row); a fold records no training errors; and the held-out wavelength is predicted
+        from the interpolant of the scores at the nodes around it
+        (:data:`~phasedb.spectral.interpolate.SCORE_SUPPORT`), which is the interpolant of
+        all the scores there. A fold still chooses its own number of components.
+        """
+        n, m = c.shape
+        params = _fold_params(self.get_params(), n - 1, m)
+        out = np.empty(len(held_out))
+        for j, i in enumerate(held_out):
+            keep = np.arange(n) != i
+            fold = SpectralPCA(**params)
+            fold._fit_checked(w[keep], c[keep], x[keep])
+            pred = fold._predict_near(w[i:i + 1])
+            out[j] = float(rms_bin_error_pct(pred[0], c[i]))
+        return out
 
     def _set_state(self, *, wavelengths_nm, mean, components, scores, explained_variance,
                    explained_variance_ratio):
@@ -417,10 +447,23 @@ class SpectralPCA:
         self.n_components_ = int(k)
         self._interpolant = None
 
-    def _max_error_pct(self, c: np.ndarray, k: int) -> float:
+    #: Rows reconstructed at a time by :meth:`_within_tol` (a few hundred kB of temporaries).
+    _CHUNK_ROWS = 4096
+
+    def _within_tol(self, c: np.ndarray, k: int, tol: float) -> bool:
+        """Whether ``k`` components reconstruct every row of ``c`` within ``tol`` pp.
+
+        Row block by row block (the reconstruction is row by row, so the blocks' maximum is
+        the whole array's), stopping at the first block beyond the tolerance.
+        """
         x = self.mean_ + self.scores_[:, :k] @ self.components_[:k]
-        rec, _ = REPRESENTATIONS[self.representation].inverse(x, float(self.pseudocount))
-        return float(100.0 * np.max(np.abs(rec - c)))
+        inverse = REPRESENTATIONS[self.representation].inverse
+        eps = float(self.pseudocount)
+        for a in range(0, x.shape[0], self._CHUNK_ROWS):
+            rec, _ = inverse(x[a:a + self._CHUNK_ROWS], eps)
+            if not float(100.0 * np.max(np.abs(rec - c[a:a + self._CHUNK_ROWS]))) <= tol:
+                return False
+        return True
 
     def _check_fitted(self):
         if not hasattr(self, "components_"):
@@ -518,6 +561,19 @@ class SpectralPCA:
         """
         return self.inverse_transform(self.predict_scores(wavelengths_nm),
                                       return_repaired=return_repaired)
+
+    def _predict_near(self, wavelengths_nm) -> np.ndarray:
+        """:meth:`predict` at one wavelength strictly inside the training range, from the
+        interpolant of the nodes around it (the same values; see :data:`SCORE_SUPPORT`)."""
+        q = self._check_query(wavelengths_nm)
+        w, s = self.wavelengths_nm_, self.scores_
+        support = SCORE_SUPPORT.get(self.interpolation)
+        if support is not None and q.size == 1:
+            j = int(np.searchsorted(w, q[0], side="right")) - 1
+            lo, hi = max(j - support, 0), min(j + support + 2, w.size)
+            w, s = w[lo:hi], s[lo:hi]
+        build = lookup(SCORE_INTERPOLATIONS, self.interpolation, "score interpolation")
+        return self.inverse_transform(build(w, s)(q))
 
     def estimated_error_pct(self, wavelengths_nm) -> np.ndarray:
         """Estimated RMS bin-fraction error (pp) of :meth:`predict` at wavelengths (q,).
@@ -886,16 +942,22 @@ def block_errors(cumulative, mean, components, representation: str, pseudocount:
             "repaired": repaired}
 
 
+def _fold_params(pca_params, n_train: int, n_bins: int) -> dict:
+    """A fold's hyperparameters: no nested cross-validation, ``n_components`` capped."""
+    params = dict(pca_params or {})
+    params["cross_validate"] = False
+    k = params.get("n_components", "auto")
+    if k != "auto":
+        params["n_components"] = int(min(k, n_train - 1, n_bins))
+    return params
+
+
 def pca_predictor(train_w, train_c, query_w, *, pca_params, **_):
     """A :class:`SpectralPCA` fitted to the training wavelengths, predicting ``query_w``.
 
     ``n_components`` is capped per fold (a fold has one wavelength fewer).
     """
-    params = dict(pca_params or {})
-    params["cross_validate"] = False
-    k = params.get("n_components", "auto")
-    if k != "auto":
-        params["n_components"] = int(min(k, train_w.size - 1, train_c.shape[1]))
+    params = _fold_params(pca_params, train_w.size, train_c.shape[1])
     return SpectralPCA(**params).fit(train_w, train_c).predict(query_w)
 
 
