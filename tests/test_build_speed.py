@@ -127,3 +127,242 @@ def test_predict_near_equals_predict():
         model = SpectralPCA(interpolation=interpolation, cross_validate=False).fit(w, c)
         for q in np.linspace(w[0], w[-1], 31):
             np.testing.assert_array_equal(model._predict_near([q]), model.predict([q]))
+
+
+# -- reading CSV a block of rows at a time -----------------------------------------------
+from phasedb.errors import DataFileError, ParameterError  # noqa: E402
+from phasedb.measured import loader  # noqa: E402
+from phasedb.measured.loader import parse_csv  # noqa: E402
+from phasedb.measured.profile import Profile  # noqa: E402
+
+_ATTRS = ("tissue", "wavelength_nm", "theta_upper_deg", "cumulative", "source",
+          "estimated_error_pct", "reconstruction_error_pct", "interpolation", "_theta_nodes",
+          "_cum_nodes", "_x_nodes")
+
+
+def _same_profiles(a, b):
+    assert len(a) == len(b)
+    for p, q in zip(a, b):
+        for name in _ATTRS:
+            x, y = getattr(p, name), getattr(q, name)
+            if isinstance(x, np.ndarray):
+                assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+                assert not x.flags.writeable or name.startswith("_")
+            else:
+                assert type(x) is type(y) and x == y, name
+        assert dict(p.provenance) == dict(q.provenance)
+        assert type(p.provenance["resolution_pct"]) is float
+
+
+def _row_by_row(_, text, **kw):
+    """parse_csv with the block reader switched off: every row through _parse_row."""
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(loader, "_plain_rows", lambda *a, **k: None)
+        return parse_csv(text, **kw)
+
+
+def _took_blocks(text, renormalize=False):
+    lines = loader._LINE_END.split(text)
+    _, header, _, start = loader._preamble(lines, "x")
+    return loader._plain_rows(lines[start:], len(header), renormalize) is not None
+
+
+@st.composite
+def _plain_files(draw):
+    """A valid file of plain rows: names, wavelengths and cumulative percentages written in
+    the many ways a plain decimal can be (leading zeros, '.5', '5.', trailing zeros)."""
+    m = draw(st.integers(1, 6))
+    edges = sorted(draw(st.sets(st.integers(1, 1800), min_size=m, max_size=m)))
+    header = "tissue,wavelength_nm," + ",".join(f"{e / 10:g}" for e in edges)
+    renormalize = draw(st.booleans())
+
+    def plain(units, d):
+        text = f"{units / 10 ** d:.{d}f}"
+        style = draw(st.integers(0, 4))
+        if style == 1 and text.startswith("0."):
+            text = text[1:]
+        elif style == 2 and d == 0:
+            text += "."
+        elif style == 3:
+            text = "0" + text
+        elif style == 4 and d:
+            text += "0"
+        return text
+
+    rows, seen = [], set()
+    for _ in range(draw(st.integers(1, 25))):
+        tissue = draw(st.sampled_from(["skin", "A", "b-2", "Stratum_corneum"]))
+        d_wl = draw(st.integers(0, 4))
+        wl_units = draw(st.integers(10 * 10 ** d_wl, 2000 * 10 ** d_wl))
+        if (tissue, wl_units / 10 ** d_wl) in seen:
+            continue
+        seen.add((tissue, wl_units / 10 ** d_wl))
+        d = draw(st.integers(0, 6))
+        if renormalize:
+            last = draw(st.integers(1, 100 * 10 ** d))
+        else:
+            last = draw(st.sampled_from([100 * 10 ** d, 100 * 10 ** d - (5 * 10 ** d) // 100]))
+        values = sorted(draw(st.lists(st.integers(0, last), min_size=m - 1, max_size=m - 1)))
+        cells = [plain(v, d) for v in values + [last]]
+        if not renormalize and last == 100 * 10 ** d and draw(st.booleans()):
+            cells[-1] = "100"
+        rows.append(f"{tissue},{plain(wl_units, d_wl)}," + ",".join(cells))
+    newline = draw(st.sampled_from(["\n", "\r\n", "\r"]))
+    lines = [header] + rows
+    if draw(st.booleans()):
+        lines.insert(1, "")
+    text = draw(st.sampled_from(["", "# a comment\n# and another\n"])) + newline.join(lines)
+    return text + draw(st.sampled_from(["", newline, newline * 2])), renormalize
+
+
+@settings(max_examples=150, deadline=None)
+@given(_plain_files(), st.sampled_from([1, 2, 3, 8192]))
+def test_block_reader_equals_the_row_reader_on_plain_files(case, block_rows):
+    text, renormalize = case
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(loader, "_BLOCK_ROWS", block_rows)
+        assert _took_blocks(text, renormalize)
+        fast = parse_csv(text, renormalize=renormalize)
+    _same_profiles(fast, _row_by_row(None, text, renormalize=renormalize))
+
+
+HEADER = "tissue,wavelength_nm,2.5,7.5,12.5"
+ROWS = ["skin,500,10.0,60.0,100.0", "skin,501,10.5,60.0,100", "fat,500,1,2,99.96"]
+
+
+@pytest.mark.parametrize("bad_row", [
+    "skin,2_54,10,60,100", "skin,500,4_0.2,60,100", "skin,1e308,10,60,100",
+    "skin,1e9,10,60,100", "skin,1e-300,10,60,100", "skin,5,10,60,100", "skin,2000000,10,60,100",
+    "skin,500,10,60,100.5", "skin,500,60,10,100", "skin,500.0,10,60,100", "skin,500,10,60",
+    "skin,500,10,60,100,1", "bad/name,600,10,60,100", "9skin,600,10,60,100", ",600,10,60,100",
+    "skin,600,,60,100", "skin,600,1.2.3,60,100", "skin,600,.,60,100", "skin,600,nan,60,100",
+    "skin,600,inf,60,100", "skin,600,10,60,99.9", "skin,600,0,0,0",
+    "skin,600,٣,60,100", "skin,600,1" + "0" * 400 + ",60,100", "skin," + "9" * 400 + ",10,60,100",
+    "skin,600,10,60,1" + "0" * 30, 'skin,600,"10",60,"x"', "skin,600,10,60,100 x",
+])
+@pytest.mark.parametrize("where", [0, 2, 3])
+def test_block_reader_refuses_what_the_row_reader_refuses(monkeypatch, bad_row, where):
+    rows = ROWS[:where] + [bad_row] + ROWS[where:]
+    text = HEADER + "\n" + "\n".join(rows) + "\n"
+    with pytest.raises(DataFileError) as want:
+        _row_by_row(monkeypatch, text, name="m.csv")
+    monkeypatch.setattr(loader, "_BLOCK_ROWS", 2)
+    assert not _took_blocks(text)
+    with pytest.raises(DataFileError) as got:
+        parse_csv(text, name="m.csv")
+    assert str(got.value) == str(want.value)
+    assert got.value.__dict__ == want.value.__dict__
+
+
+@pytest.mark.parametrize("odd_row", [
+    "skin,+600,10,60,100", "skin,6e2,10,60,100", "skin,600,1e1,60,100", " skin , 600 ,10,60,100",
+    '"skin","600",10,60,100', "skin,600,10,60,100 ", "# a comment after the header",
+    "   ", "skin,600,10,60,1e2", "skin,600,-0,60,100",
+])
+def test_rows_that_are_not_plain_are_read_row_by_row(monkeypatch, odd_row):
+    text = HEADER + "\n" + "\n".join(ROWS + [odd_row]) + "\n"
+    assert not _took_blocks(text)
+    _same_profiles(parse_csv(text), _row_by_row(monkeypatch, text))
+
+
+def test_renormalize_in_blocks_refuses_a_zero_last_value(monkeypatch):
+    text = HEADER + "\nskin,500,0,0,0\n"
+    assert not _took_blocks(text, renormalize=True)
+    with pytest.raises(DataFileError, match="not 100"):
+        parse_csv(text, renormalize=True)
+    text = HEADER + "\nskin,500,1,2,50\nskin,600,10,20,100\n"
+    assert _took_blocks(text, renormalize=True)
+    _same_profiles(parse_csv(text, renormalize=True),
+                   _row_by_row(monkeypatch, text, renormalize=True))
+
+
+def test_a_low_decimal_precision_sends_long_cells_row_by_row(monkeypatch):
+    """float(Decimal(cell) / 100) rounds to the context's precision first: the block reader
+    steps aside when a cell has more digits than that."""
+    import decimal
+
+    text = HEADER + "\nskin,500,10.123456,60.654321,100\n"
+    with decimal.localcontext(prec=5):
+        assert not _took_blocks(text)
+        _same_profiles(parse_csv(text), _row_by_row(monkeypatch, text))
+    assert _took_blocks(text)
+
+
+def test_resolution_counts_the_value_cells_only(monkeypatch):
+    text = HEADER + "\nskin,500.12345,10.5,60.25,100\nskin,600,1,2.125,100\n"
+    (p, _) = parse_csv(text)
+    assert p.provenance["resolution_pct"] == 10.0 ** -3
+    _same_profiles(parse_csv(text), _row_by_row(monkeypatch, text))
+
+
+def test_a_file_of_many_blocks(monkeypatch):
+    from phasedb.validation.bench import synthetic_csv
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "s.csv"
+        synthetic_csv(path, 300)
+        text = path.read_text()
+    monkeypatch.setattr(loader, "_BLOCK_ROWS", 64)
+    assert _took_blocks(text)
+    _same_profiles(parse_csv(text), _row_by_row(monkeypatch, text))
+
+
+# -- profiles in bulk -------------------------------------------------------------------
+def test_profile_rows_equal_profiles_one_by_one():
+    w, c = _spectrum(7, 5, 3)
+    theta = [5.0, 10.0, 30.0, 90.0, 180.0]
+    names = ["a", "b", "a", "c", "a", "b", "a"]
+    bulk = Profile._rows(names, w, theta, c, source="model", provenance={"file": "x"})
+    one = [Profile(t, wi, theta, ci, source="model", provenance={"file": "x"})
+           for t, wi, ci in zip(names, w, c)]
+    assert bulk == one
+    for p, q in zip(bulk, one):
+        assert vars(p).keys() == vars(q).keys()
+        for k in vars(q):
+            x, y = getattr(p, k), getattr(q, k)
+            if isinstance(x, np.ndarray):
+                assert x.tobytes() == y.tobytes()
+            elif k == "provenance":
+                assert dict(x) == dict(y)
+            else:
+                assert x == y or x is y
+        assert p.cdf(0.3) == q.cdf(0.3) and p.mean_cosine == q.mean_cosine
+
+
+@pytest.mark.parametrize("change", ["decreasing", "last", "nan", "wavelength", "theta", "name",
+                                    "source"])
+def test_profile_rows_raise_what_profile_raises(change):
+    w, c = _spectrum(4, 3, 9)
+    c = c.copy()
+    theta = np.array([10.0, 20.0, 30.0])
+    names = ["a"] * 4
+    source = "measured"
+    if change == "decreasing":
+        c[2, 1] = c[2, 0] - 0.01
+    elif change == "last":
+        c[1, -1] = 1.0 - 1e-16
+    elif change == "nan":
+        c[3, 0] = np.nan
+    elif change == "wavelength":
+        w = w.copy()
+        w[0] = -1.0
+    elif change == "theta":
+        theta = np.array([10.0, 10.0, 30.0])
+    elif change == "name":
+        names = ["a", "", "a", "a"]
+    else:
+        source = "guessed"
+    with pytest.raises(ParameterError) as want:
+        [Profile(t, wi, theta, ci, source=source) for t, wi, ci in zip(names, w, c)]
+    with pytest.raises(ParameterError) as got:
+        Profile._rows(names, w, theta, c, source=source)
+    assert str(got.value) == str(want.value)
+
+
+def test_profile_rows_refuse_mismatched_lengths():
+    w, c = _spectrum(4, 3, 9)
+    with pytest.raises(ParameterError, match="3 tissue names"):
+        Profile._rows(["a"] * 3, w, [1.0, 2.0, 3.0], c)
+    assert Profile._rows([], np.empty(0), [1.0], np.empty((0, 1))) == []

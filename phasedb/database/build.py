@@ -191,7 +191,9 @@ def _check_group(name: str, group: list) -> None:
             )
     ref = group[0]
     for p in group[1:]:
-        if not np.array_equal(p.theta_upper_deg, ref.theta_upper_deg):
+        # Profiles read from one file share one read-only array of angles.
+        if p.theta_upper_deg is not ref.theta_upper_deg and not np.array_equal(
+                p.theta_upper_deg, ref.theta_upper_deg):
             raise DataFileError(
                 f"{name} at {p.wavelength_nm:g} nm ({p.provenance.get('file')}) uses angular "
                 f"bins {p.theta_upper_deg.tolist()} deg, but {ref.wavelength_nm:g} nm "

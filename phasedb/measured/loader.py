@@ -17,7 +17,9 @@ the way out. Parsing is pure: the caller gives the text (:func:`parse_csv`) or t
 from __future__ import annotations
 
 import csv
+import decimal
 import hashlib
+import itertools
 import math
 import re
 from decimal import Decimal
@@ -96,8 +98,29 @@ def parse_csv(
     """Parse and validate the text of a measurement file; see :func:`load_csv`."""
     if sha256 is None:
         sha256 = hashlib.sha256(text.encode("utf-8")).hexdigest()
-    comments, header, theta_deg, rows = _split_lines(text, name)
-    parsed = []
+    lines = _LINE_END.split(text)
+    comments, header, theta_deg, start = _preamble(lines, name)
+    # Files of plain rows (all but hand-edited ones) are read a block of rows at a time;
+    # anything else, including every error, goes row by row, which names the cell.
+    plain = _plain_rows(lines[start:], len(header), renormalize) if header else None
+    if plain is None:
+        plain = _checked_rows(lines, start, header, name, renormalize)
+    tissues, wavelengths_nm, cumulative, decimals = plain
+    # The resolution (one unit of the last decimal written) is a property of the file.
+    provenance = {
+        "file": Path(name).name,
+        "sha256": sha256,
+        "header": "\n".join(comments),
+        "resolution_pct": 10.0 ** (-decimals),
+    }
+    return Profile._rows(tissues, wavelengths_nm, theta_deg, cumulative, source="measured",
+                         provenance=provenance)
+
+
+def _checked_rows(lines, start, header, name, renormalize):
+    """The data rows read and checked one by one: tissues, wavelengths, cumulative, decimals."""
+    rows = _data_rows(lines, start, header, name)
+    tissues, wavelengths, cumulative = [], [], []
     seen: dict[tuple[str, float], int] = {}
     decimals = 0
     for lineno, cells in rows:
@@ -112,41 +135,36 @@ def parse_csv(
             )
         seen[key] = lineno
         decimals = max(decimals, digits)
-        cumulative = _normalise(cells[2:], values, renormalize, name, lineno, header[-1])
-        parsed.append((tissue, wavelength_nm, cumulative))
-    # The resolution (one unit of the last decimal written) is a property of the file.
-    provenance = {
-        "file": Path(name).name,
-        "sha256": sha256,
-        "header": "\n".join(comments),
-        "resolution_pct": 10.0 ** (-decimals),
-    }
-    return [
-        Profile(tissue, wl, theta_deg, cum, source="measured", provenance=provenance)
-        for tissue, wl, cum in parsed
-    ]
+        tissues.append(tissue)
+        wavelengths.append(wavelength_nm)
+        cumulative.append(_normalise(cells[2:], values, renormalize, name, lineno, header[-1]))
+    return tissues, np.array(wavelengths), np.stack(cumulative), decimals
 
 
-def _split_lines(text: str, name):
-    """The comment lines before the header, the header, its angles, and the data rows."""
+def _preamble(lines, name):
+    """The comment lines before the header, the header's cells, its angles, and the index
+    of the line after it (header None and index len(lines) when there is no header)."""
     comments: list[str] = []
-    header = None
-    theta_deg = None
-    rows = []
-    for lineno, line in enumerate(_LINE_END.split(text), start=1):
+    for index, line in enumerate(lines):
         stripped = line.strip()
         if not stripped:
             continue
         if stripped.startswith("#"):
-            if header is None:
-                comments.append(stripped[1:].strip())
+            comments.append(stripped[1:].strip())
             continue
-        cells = [c.strip() for c in next(csv.reader([stripped]))]
-        if header is None:
-            header = cells
-            theta_deg = _parse_header(cells, name, lineno)
+        header = [c.strip() for c in next(csv.reader([stripped]))]
+        return comments, header, _parse_header(header, name, index + 1), index + 1
+    return comments, None, None, len(lines)
+
+
+def _data_rows(lines, start, header, name):
+    """The data rows after the header: (line number, stripped cells)."""
+    rows = []
+    for lineno, line in enumerate(lines[start:], start=start + 1):
+        stripped = line.strip()
+        if not stripped or stripped.startswith("#"):
             continue
-        rows.append((lineno, cells))
+        rows.append((lineno, [c.strip() for c in next(csv.reader([stripped]))]))
     if header is None or not rows:
         what = "no header line" if header is None else "a header but no measurements"
         raise DataFileError(
@@ -154,7 +172,79 @@ def _split_lines(text: str, name):
             f"'tissue,wavelength_nm,<upper edges in degrees>' and one row per profile",
             path=name,
         )
-    return comments, header, theta_deg, rows
+    return rows
+
+
+#: Rows converted at a time by :func:`_plain_rows` (a few MB of cell strings).
+_BLOCK_ROWS = 8192
+#: A character that no plain number cell holds (a sign, an exponent, a space, a quote...).
+_NOT_PLAIN = re.compile(r"[^0-9.,]")
+
+
+def _plain_rows(lines, n_columns: int, renormalize: bool):
+    """The data rows, read a block at a time if every one is plain; else None.
+
+    Plain: ``name,number,...`` with exactly the header's columns, a valid tissue name, cells
+    of digits and at most one '.' (no sign, exponent, space or quote), wavelengths in range,
+    values in [0, 100] and non-decreasing, no (tissue, wavelength) twice, and each row
+    normalised (or ``renormalize``). Exactly the rows :func:`_parse_row` and
+    :func:`_normalise` accept, with the same numbers to the last bit: a cell of digits and
+    one point is what :data:`_DECIMAL` accepts; ``float(cell + "e-2")`` is the double
+    nearest cell / 100, as ``float(Decimal(cell) / 100)`` is when the cell has no more
+    digits than the decimal context's precision (checked); the rest is the same arithmetic
+    on whole arrays. If any row is not plain this returns None and the caller reads the
+    file row by row, which accepts the row or names its problem.
+    """
+    lines = [line for line in lines if line]
+    if not lines:
+        return None
+    n_values = n_columns - 2
+    max_digits = min(28, decimal.getcontext().prec)
+    lo, hi = WAVELENGTH_RANGE_NM
+    tissues, wavelengths, cumulative = [], [], []
+    decimals = 0
+    for a in range(0, len(lines), _BLOCK_ROWS):
+        block = lines[a:a + _BLOCK_ROWS]
+        if set(map(str.count, block, itertools.repeat(",", len(block)))) != {n_columns - 1}:
+            return None
+        cells = ",".join(block).split(",")
+        names = cells[0::n_columns]
+        if not all(TISSUE_NAME_PATTERN.match(t) for t in set(names)):
+            return None
+        del cells[0::n_columns]
+        if _NOT_PLAIN.search(",".join(cells)) or max(map(len, cells)) > max_digits:
+            return None
+        try:
+            numbers = np.fromiter(map(float, cells), dtype=np.float64, count=len(cells))
+        except ValueError:  # an empty cell, "." or two points
+            return None
+        numbers = numbers.reshape(len(block), n_values + 1)
+        wl, values = numbers[:, 0], numbers[:, 1:]
+        if not (np.all(wl >= lo) and np.all(wl <= hi) and np.all(values <= 100.0)
+                and np.all(np.diff(values, axis=1) >= 0)):
+            return None
+        last = values[:, -1]
+        near = np.abs(last - 100.0) <= NORMALISATION_TOLERANCE_PCT + 1e-9
+        if not np.all(near | (bool(renormalize) & (last > 0))):
+            return None
+        out = values / last[:, None]
+        del cells[0::n_values + 1]  # the value cells only (wavelengths are not divided)
+        text = ",".join(cells)
+        hundred = last == 100.0
+        if np.any(hundred):
+            scaled = (text.replace(",", "e-2,") + "e-2").split(",")
+            out[hundred] = np.fromiter(map(float, scaled), dtype=np.float64,
+                                       count=len(scaled)).reshape(values.shape)[hundred]
+        # Digits after the point of the value cells: the longest run of digits after a '.'.
+        while decimals < max_digits and re.search(rf"\.[0-9]{{{decimals + 1}}}", text):
+            decimals += 1
+        tissues.extend(names)
+        wavelengths.append(wl)
+        cumulative.append(out)
+    wavelengths = np.concatenate(wavelengths)
+    if len(set(zip(tissues, wavelengths.tolist()))) != len(tissues):
+        return None
+    return tissues, wavelengths, np.concatenate(cumulative), decimals
 
 
 def _parse_row(cells, header, name, lineno):

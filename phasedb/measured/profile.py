@@ -241,6 +241,75 @@ class Profile(DistributionMixin):
         self._cum_nodes = np.concatenate([[0.0], cum])
         self._x_nodes = self._method.coordinate(self._theta_nodes)
 
+    @classmethod
+    def _rows(cls, tissues, wavelengths_nm, theta_upper_deg, cumulative, *,
+              source: str = "measured", provenance: Mapping | None = None) -> list:
+        """Profiles of the rows of ``cumulative`` on one angular grid, built in bulk.
+
+        The same profiles as ``[Profile(t, w, theta_upper_deg, row, source=source,
+        provenance=provenance) for ...]`` (the same attribute values, bit for bit), for
+        readers of many profiles at a time: the rows are checked all at once, and the
+        angles, their nodes and the provenance are shared (read-only) instead of copied per
+        profile. If anything fails the check, every row goes through ``__init__``, which
+        raises its usual error.
+
+        Parameters
+        ----------
+        tissues : sequence of str, length n
+        wavelengths_nm : array_like, shape (n,)
+        theta_upper_deg : array_like, shape (m,)
+        cumulative : array_like, shape (n, m)
+        source, provenance
+            As for :class:`Profile`, the same for every row.
+
+        Returns
+        -------
+        list of Profile, length n
+        """
+        tissues = list(tissues)
+        w = np.asarray(wavelengths_nm, dtype=np.float64)
+        theta = np.asarray(theta_upper_deg, dtype=np.float64)
+        cum = np.asarray(cumulative, dtype=np.float64)
+        n = len(tissues)
+        if w.shape != (n,) or cum.ndim < 1 or cum.shape[0] != n:
+            raise ParameterError(
+                f"{n} tissue names need wavelengths_nm of shape ({n},) and cumulative of "
+                f"{n} rows, got shapes {w.shape} and {cum.shape}"
+            )
+        ok = (
+            source in SOURCES and theta.ndim == 1 and theta.size > 0
+            and cum.shape == (n, theta.size)
+            and all(isinstance(t, str) and t for t in tissues)
+            and bool(np.all(np.isfinite(w)) and np.all(w > 0))
+            and bool(np.all(np.isfinite(theta)) and np.all(np.isfinite(cum)))
+            and theta[0] > 0 and theta[-1] <= 180 and not np.any(np.diff(theta) <= 0)
+            and not np.any(cum[:, 0] < 0) and not np.any(np.diff(cum, axis=1) < 0)
+            and bool(np.all(cum[:, -1] == 1.0))
+        )
+        if not ok:
+            return [cls(t, wi, theta_upper_deg, row, source=source, provenance=provenance)
+                    for t, wi, row in zip(tissues, wavelengths_nm, cumulative)]
+        method = CDF_INTERPOLATIONS["linear-theta"]
+        theta_nodes = np.concatenate([[0.0], np.radians(theta)])
+        x_nodes = method.coordinate(theta_nodes)
+        cum_nodes = np.zeros((n, theta.size + 1))
+        cum_nodes[:, 1:] = cum
+        for a in (theta_nodes, x_nodes, cum_nodes):
+            a.setflags(write=False)
+        shared = {
+            "_method": method, "theta_upper_deg": _readonly(theta), "source": source,
+            "estimated_error_pct": None, "reconstruction_error_pct": None,
+            "interpolation": method.name, "provenance": MappingProxyType(dict(provenance or {})),
+            "_theta_nodes": theta_nodes, "_x_nodes": x_nodes,
+        }
+        out = []
+        for tissue, wavelength_nm, nodes in zip(tissues, w.tolist(), cum_nodes):
+            p = cls.__new__(cls)
+            p.__dict__.update(shared, tissue=tissue, wavelength_nm=wavelength_nm,
+                              cumulative=nodes[1:], _cum_nodes=nodes)
+            out.append(p)
+        return out
+
     # -- derived quantities -------------------------------------------------------------
     @property
     def theta_upper(self) -> np.ndarray:
