@@ -421,9 +421,8 @@ class SpectralPCA:
         params = _fold_params(self.get_params(), n - 1, m)
         out = np.empty(len(held_out))
         for j, i in enumerate(held_out):
-            keep = np.arange(n) != i
             fold = SpectralPCA(**params)
-            fold._fit_checked(w[keep], c[keep], x[keep])
+            fold._fit_checked(np.delete(w, i), np.delete(c, i, axis=0), np.delete(x, i, axis=0))
             pred = fold._predict_near(w[i:i + 1])
             out[j] = float(rms_bin_error_pct(pred[0], c[i]))
         return out
@@ -461,7 +460,8 @@ class SpectralPCA:
         eps = float(self.pseudocount)
         for a in range(0, x.shape[0], self._CHUNK_ROWS):
             rec, _ = inverse(x[a:a + self._CHUNK_ROWS], eps)
-            if not float(100.0 * np.max(np.abs(rec - c[a:a + self._CHUNK_ROWS]))) <= tol:
+            err = np.abs(np.subtract(rec, c[a:a + self._CHUNK_ROWS], out=rec), out=rec)
+            if not float(100.0 * np.max(err)) <= tol:
                 return False
         return True
 
