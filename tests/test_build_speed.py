@@ -239,6 +239,7 @@ ROWS = ["skin,500,10.0,60.0,100.0", "skin,501,10.5,60.0,100", "fat,500,1,2,99.96
     "skin,600,inf,60,100", "skin,600,10,60,99.9", "skin,600,0,0,0",
     "skin,600,٣,60,100", "skin,600,1" + "0" * 400 + ",60,100", "skin," + "9" * 400 + ",10,60,100",
     "skin,600,10,60,1" + "0" * 30, 'skin,600,"10",60,"x"', "skin,600,10,60,100 x",
+    "s" * 200_000 + ",600,10,60,100",
 ])
 @pytest.mark.parametrize("where", [0, 2, 3])
 def test_block_reader_refuses_what_the_row_reader_refuses(monkeypatch, bad_row, where):
@@ -263,6 +264,13 @@ def test_rows_that_are_not_plain_are_read_row_by_row(monkeypatch, odd_row):
     text = HEADER + "\n" + "\n".join(ROWS + [odd_row]) + "\n"
     assert not _took_blocks(text)
     _same_profiles(parse_csv(text), _row_by_row(monkeypatch, text))
+
+
+def test_a_cell_beyond_the_csv_field_limit_is_one_line_not_a_traceback():
+    for text in (HEADER + "\n" + "s" * 200_000 + ",600,10,60,100\n",
+                 "tissue,wavelength_nm," + "1" * 200_000 + "\nskin,600,100\n"):
+        with pytest.raises(DataFileError, match="line [12]: is not readable as CSV"):
+            parse_csv(text)
 
 
 def test_renormalize_in_blocks_refuses_a_zero_last_value(monkeypatch):

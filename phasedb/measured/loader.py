@@ -12,6 +12,11 @@ each edge, normalised to 100 at the last one. Every value is checked; the first 
 raises a :class:`~phasedb.errors.DataFileError` naming the file, the line, the column and
 the way out. Parsing is pure: the caller gives the text (:func:`parse_csv`) or the path
 (:func:`load_csv`).
+
+Speed: a file whose rows are all plain (``name,number,...``, no spaces, signs, exponents or
+quotes: every generated file) is converted a block of rows at a time with whole-array checks
+(:func:`_plain_rows`); any other file, and every file with a problem, is read row by row,
+which gives the same profiles and is the one place that words the errors.
 """
 
 from __future__ import annotations
@@ -152,7 +157,7 @@ def _preamble(lines, name):
         if stripped.startswith("#"):
             comments.append(stripped[1:].strip())
             continue
-        header = [c.strip() for c in next(csv.reader([stripped]))]
+        header = _cells(stripped, name, index + 1)
         return comments, header, _parse_header(header, name, index + 1), index + 1
     return comments, None, None, len(lines)
 
@@ -164,7 +169,7 @@ def _data_rows(lines, start, header, name):
         stripped = line.strip()
         if not stripped or stripped.startswith("#"):
             continue
-        rows.append((lineno, [c.strip() for c in next(csv.reader([stripped]))]))
+        rows.append((lineno, _cells(stripped, name, lineno)))
     if header is None or not rows:
         what = "no header line" if header is None else "a header but no measurements"
         raise DataFileError(
@@ -173,6 +178,18 @@ def _data_rows(lines, start, header, name):
             path=name,
         )
     return rows
+
+
+def _cells(stripped: str, name, lineno) -> list[str]:
+    """The stripped cells of one line of CSV."""
+    try:
+        return [c.strip() for c in next(csv.reader([stripped]))]
+    except csv.Error as exc:  # e.g. a cell longer than csv.field_size_limit()
+        raise DataFileError(
+            f"is not readable as CSV ({exc}); write one row per line, cells separated by ','",
+            path=name,
+            line=lineno,
+        ) from None
 
 
 #: Rows converted at a time by :func:`_plain_rows` (a few MB of cell strings).
@@ -209,7 +226,9 @@ def _plain_rows(lines, n_columns: int, renormalize: bool):
             return None
         cells = ",".join(block).split(",")
         names = cells[0::n_columns]
-        if not all(TISSUE_NAME_PATTERN.match(t) for t in set(names)):
+        distinct = set(names)
+        if not all(TISSUE_NAME_PATTERN.match(t) for t in distinct) or max(
+                map(len, distinct)) > csv.field_size_limit():
             return None
         del cells[0::n_columns]
         if _NOT_PLAIN.search(",".join(cells)) or max(map(len, cells)) > max_digits:
