@@ -374,3 +374,20 @@ def test_profile_rows_refuse_mismatched_lengths():
     with pytest.raises(ParameterError, match="3 tissue names"):
         Profile._rows(["a"] * 3, w, [1.0, 2.0, 3.0], c)
     assert Profile._rows([], np.empty(0), [1.0], np.empty((0, 1))) == []
+
+
+# -- one BLAS thread --------------------------------------------------------------------
+def test_fit_does_not_depend_on_the_callers_blas_threads():
+    """LAPACK's SVD of a large matrix changes in the last bits with its thread count; the
+    fit runs on one thread whatever the caller set (a difference shows on 2+ cores)."""
+    import sklearn.decomposition  # noqa: F401 (its BLAS loaded before the limits below)
+    from threadpoolctl import threadpool_limits
+
+    w, c = _spectrum(100_000, 13, 4)
+    states = []
+    for threads in (1, 2):
+        with threadpool_limits(limits=threads, user_api="blas"):
+            model = SpectralPCA(n_components=5, cross_validate=False).fit(w, c)
+        states.append(model.to_state())
+    for key, value in states[0].items():
+        np.testing.assert_array_equal(np.asarray(value), np.asarray(states[1][key]), err_msg=key)

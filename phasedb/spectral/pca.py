@@ -359,21 +359,29 @@ class SpectralPCA:
         -------
         self
         """
+        from sklearn.decomposition import PCA  # noqa: F401 (loads its BLAS before the limit)
+        from threadpoolctl import threadpool_limits
+
         rep, eps, _ = self._check_params()
         w, c = check_training(wavelengths_nm, cumulative)
-        x = rep.forward(c, eps)
-        self._fit_checked(w, c, x)
-        rec, repaired = self.inverse_transform(self.scores_, return_repaired=True)
-        self.profile_error_pct_ = 100.0 * np.max(np.abs(rec - c), axis=1)
-        self.reconstruction_error_pct_ = float(np.max(self.profile_error_pct_))
-        self.n_repaired_ = int(np.count_nonzero(repaired))
-        self.training_rms_pct_ = rms_bin_error_pct(rec, c)
-        self.loo_wavelengths_nm_ = np.empty(0)
-        self.loo_rms_pct_ = np.empty(0)
-        inner = self._held_out(w.size)
-        if inner.size:
-            self.loo_wavelengths_nm_ = w[inner]
-            self.loo_rms_pct_ = self._loo_rms_pct(w, c, x, inner)
+        # One BLAS thread: the matrices are tall and narrow (n x m, m a few tens), where more
+        # threads gain little and, on a machine whose cores are busy, cost several times the
+        # run time (bench "build"); and the fitted numbers then do not depend on the number
+        # of cores (LAPACK's results change in the last bits with its thread count).
+        with threadpool_limits(limits=1, user_api="blas"):
+            x = rep.forward(c, eps)
+            self._fit_checked(w, c, x)
+            rec, repaired = self.inverse_transform(self.scores_, return_repaired=True)
+            self.profile_error_pct_ = 100.0 * np.max(np.abs(rec - c), axis=1)
+            self.reconstruction_error_pct_ = float(np.max(self.profile_error_pct_))
+            self.n_repaired_ = int(np.count_nonzero(repaired))
+            self.training_rms_pct_ = rms_bin_error_pct(rec, c)
+            self.loo_wavelengths_nm_ = np.empty(0)
+            self.loo_rms_pct_ = np.empty(0)
+            inner = self._held_out(w.size)
+            if inner.size:
+                self.loo_wavelengths_nm_ = w[inner]
+                self.loo_rms_pct_ = self._loo_rms_pct(w, c, x, inner)
         self.loo_summary_pct_ = rms(self.loo_rms_pct_)
         return self
 
