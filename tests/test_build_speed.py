@@ -13,6 +13,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from phasedb.errors import DataFileError, ParameterError
+from phasedb.measured import loader
+from phasedb.measured.loader import parse_csv
+from phasedb.measured.profile import Profile
 from phasedb.spectral.cumulative import valid_cumulative
 from phasedb.spectral.interpolate import SCORE_INTERPOLATIONS, SCORE_SUPPORT
 from phasedb.spectral.pca import REPRESENTATIONS, SpectralPCA, holdout_rms_pct, pca_predictor
@@ -130,11 +134,6 @@ def test_predict_near_equals_predict():
 
 
 # -- reading CSV a block of rows at a time -----------------------------------------------
-from phasedb.errors import DataFileError, ParameterError  # noqa: E402
-from phasedb.measured import loader  # noqa: E402
-from phasedb.measured.loader import parse_csv  # noqa: E402
-from phasedb.measured.profile import Profile  # noqa: E402
-
 _ATTRS = ("tissue", "wavelength_nm", "theta_upper_deg", "cumulative", "source",
           "estimated_error_pct", "reconstruction_error_pct", "interpolation", "_theta_nodes",
           "_cum_nodes", "_x_nodes")
@@ -154,7 +153,7 @@ def _same_profiles(a, b):
         assert type(p.provenance["resolution_pct"]) is float
 
 
-def _row_by_row(_, text, **kw):
+def _row_by_row(text, **kw):
     """parse_csv with the block reader switched off: every row through _parse_row."""
     with pytest.MonkeyPatch.context() as m:
         m.setattr(loader, "_plain_rows", lambda *a, **k: None)
@@ -223,7 +222,7 @@ def test_block_reader_equals_the_row_reader_on_plain_files(case, block_rows):
         m.setattr(loader, "_BLOCK_ROWS", block_rows)
         assert _took_blocks(text, renormalize)
         fast = parse_csv(text, renormalize=renormalize)
-    _same_profiles(fast, _row_by_row(None, text, renormalize=renormalize))
+    _same_profiles(fast, _row_by_row(text, renormalize=renormalize))
 
 
 HEADER = "tissue,wavelength_nm,2.5,7.5,12.5"
@@ -246,7 +245,7 @@ def test_block_reader_refuses_what_the_row_reader_refuses(monkeypatch, bad_row, 
     rows = ROWS[:where] + [bad_row] + ROWS[where:]
     text = HEADER + "\n" + "\n".join(rows) + "\n"
     with pytest.raises(DataFileError) as want:
-        _row_by_row(monkeypatch, text, name="m.csv")
+        _row_by_row(text, name="m.csv")
     monkeypatch.setattr(loader, "_BLOCK_ROWS", 2)
     assert not _took_blocks(text)
     with pytest.raises(DataFileError) as got:
@@ -260,10 +259,10 @@ def test_block_reader_refuses_what_the_row_reader_refuses(monkeypatch, bad_row, 
     '"skin","600",10,60,100', "skin,600,10,60,100 ", "# a comment after the header",
     "   ", "skin,600,10,60,1e2", "skin,600,-0,60,100",
 ])
-def test_rows_that_are_not_plain_are_read_row_by_row(monkeypatch, odd_row):
+def test_rows_that_are_not_plain_are_read_row_by_row(odd_row):
     text = HEADER + "\n" + "\n".join(ROWS + [odd_row]) + "\n"
     assert not _took_blocks(text)
-    _same_profiles(parse_csv(text), _row_by_row(monkeypatch, text))
+    _same_profiles(parse_csv(text), _row_by_row(text))
 
 
 def test_a_cell_beyond_the_csv_field_limit_is_one_line_not_a_traceback():
@@ -281,7 +280,7 @@ def test_renormalize_in_blocks_refuses_a_zero_last_value(monkeypatch):
     text = HEADER + "\nskin,500,1,2,50\nskin,600,10,20,100\n"
     assert _took_blocks(text, renormalize=True)
     _same_profiles(parse_csv(text, renormalize=True),
-                   _row_by_row(monkeypatch, text, renormalize=True))
+                   _row_by_row(text, renormalize=True))
 
 
 def test_a_low_decimal_precision_sends_long_cells_row_by_row(monkeypatch):
@@ -292,7 +291,7 @@ def test_a_low_decimal_precision_sends_long_cells_row_by_row(monkeypatch):
     text = HEADER + "\nskin,500,10.123456,60.654321,100\n"
     with decimal.localcontext(prec=5):
         assert not _took_blocks(text)
-        _same_profiles(parse_csv(text), _row_by_row(monkeypatch, text))
+        _same_profiles(parse_csv(text), _row_by_row(text))
     assert _took_blocks(text)
 
 
@@ -300,7 +299,7 @@ def test_resolution_counts_the_value_cells_only(monkeypatch):
     text = HEADER + "\nskin,500.12345,10.5,60.25,100\nskin,600,1,2.125,100\n"
     (p, _) = parse_csv(text)
     assert p.provenance["resolution_pct"] == 10.0 ** -3
-    _same_profiles(parse_csv(text), _row_by_row(monkeypatch, text))
+    _same_profiles(parse_csv(text), _row_by_row(text))
 
 
 def test_a_file_of_many_blocks(monkeypatch):
@@ -314,7 +313,7 @@ def test_a_file_of_many_blocks(monkeypatch):
         text = path.read_text()
     monkeypatch.setattr(loader, "_BLOCK_ROWS", 64)
     assert _took_blocks(text)
-    _same_profiles(parse_csv(text), _row_by_row(monkeypatch, text))
+    _same_profiles(parse_csv(text), _row_by_row(text))
 
 
 # -- profiles in bulk -------------------------------------------------------------------
