@@ -1,0 +1,392 @@
+"""The fast paths of a build give the same numbers as the plain ones, to the last bit.
+
+Building a dense spectrum (issue 12 section 5) takes the vectorised CSV reader, the batch
+construction of profiles and the cheaper leave-one-out folds of the spectral model. Each is
+checked here against the path it shortcuts: the same values bit for bit on valid input, the
+same error on invalid input.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from phasedb.errors import DataFileError, ParameterError
+from phasedb.measured import loader
+from phasedb.measured.loader import parse_csv
+from phasedb.measured.profile import Profile
+from phasedb.spectral.cumulative import valid_cumulative
+from phasedb.spectral.interpolate import SCORE_INTERPOLATIONS, SCORE_SUPPORT
+from phasedb.spectral.pca import REPRESENTATIONS, SpectralPCA, holdout_rms_pct, pca_predictor
+
+
+def _spectrum(n, m, seed, *, empty_bins=False):
+    """Valid cumulative profiles (n, m) drifting smoothly with wavelength, plus noise."""
+    rng = np.random.default_rng(seed)
+    w = np.sort(rng.choice(np.arange(300.0, 300.0 + 7 * n), size=n, replace=False))
+    t = np.linspace(0, 1, n)[:, None]
+    a, b = rng.random(m) + 0.1, rng.random(m) + 0.1
+    f = a * (1 - t) + b * t + 0.05 * rng.random((n, m))
+    if empty_bins:
+        f[:, -2] = 0.0
+    return w, valid_cumulative(f)
+
+
+# -- leave-one-out folds ----------------------------------------------------------------
+@pytest.mark.parametrize("params", [
+    {},
+    {"interpolation": "linear"},
+    {"representation": "cumulative"},
+    {"n_components": 2},
+    {"n_components": 4, "tol_pct": 1e-3},
+    {"cross_validate": 5},
+    {"tol_pct": 10.0},
+])
+@pytest.mark.parametrize("n, m, seed", [(3, 4, 0), (4, 13, 1), (12, 5, 2), (40, 13, 3)])
+def test_fit_folds_equal_refits_with_pca_predictor_bit_for_bit(params, n, m, seed):
+    w, c = _spectrum(n, m, seed)
+    if params.get("n_components", 0) > min(n - 1, m):
+        pytest.skip("more components than the data supports")
+    model = SpectralPCA(**params).fit(w, c)
+    inner = model._held_out(n)
+    want = holdout_rms_pct(w, c, pca_predictor, inner,
+                           pca_params=dict(model.get_params(), cross_validate=False))
+    np.testing.assert_array_equal(model.loo_rms_pct_, want)
+    np.testing.assert_array_equal(model.loo_wavelengths_nm_, w[inner])
+
+
+def test_fit_folds_equal_refits_on_the_shipped_data(shipped_profiles):
+    for tissue in ("stratum_corneum", "epidermis"):
+        ps = sorted((p for (t, _), p in shipped_profiles.items() if t == tissue),
+                    key=lambda p: p.wavelength_nm)
+        w = np.array([p.wavelength_nm for p in ps])
+        c = np.stack([p.cumulative for p in ps])
+        model = SpectralPCA().fit(w, c)
+        want = holdout_rms_pct(w, c, pca_predictor, np.arange(1, w.size - 1),
+                               pca_params=dict(model.get_params(), cross_validate=False))
+        np.testing.assert_array_equal(model.loo_rms_pct_, want)
+
+
+def _fewest_within(model, c, tol):
+    """The number of components ``auto`` keeps, from the whole reconstruction at once."""
+    rep = REPRESENTATIONS[model.representation]
+    k_max = model.components_.shape[0]
+    for k in range(1, k_max + 1):
+        x = model.mean_ + model.scores_[:, :k] @ model.components_[:k]
+        rec, _ = rep.inverse(x, model.pseudocount)
+        if 100.0 * np.max(np.abs(rec - c)) <= tol:
+            return k
+    return k_max
+
+
+@pytest.mark.parametrize("chunk_rows", [1, 3, 7, 4096])
+@pytest.mark.parametrize("tol", [1e-6, 0.05, 0.5, 3.0])
+def test_component_choice_by_row_blocks_equals_the_whole_array(monkeypatch, chunk_rows, tol):
+    w, c = _spectrum(60, 9, 7, empty_bins=True)
+    full = SpectralPCA(n_components=8, cross_validate=False).fit(w, c)
+    want = _fewest_within(full, c, tol)
+    monkeypatch.setattr(SpectralPCA, "_CHUNK_ROWS", chunk_rows)
+    auto = SpectralPCA(tol_pct=tol, cross_validate=False).fit(w, c)
+    assert auto.n_components_ == want
+
+
+def test_component_choice_sees_a_bad_row_in_the_last_block(monkeypatch):
+    """Only the last row is hard to reconstruct: every block must be looked at."""
+    w, c = _spectrum(30, 8, 11)
+    c[-1] = valid_cumulative(np.eye(8)[3:4] + 1e-3)[0]
+    full = SpectralPCA(n_components=7, cross_validate=False).fit(w, c)
+    want = _fewest_within(full, c, 0.05)
+    monkeypatch.setattr(SpectralPCA, "_CHUNK_ROWS", 4)
+    assert SpectralPCA(cross_validate=False).fit(w, c).n_components_ == want
+    assert want > 1
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(2, 40), st.integers(1, 3), st.integers(0, 2**32 - 1),
+       st.sampled_from(sorted(SCORE_SUPPORT)))
+def test_local_score_interpolants_equal_the_whole_interpolant(n, k, seed, name):
+    rng = np.random.default_rng(seed)
+    x = np.unique(rng.uniform(300.0, 900.0, n))
+    if x.size < 2:
+        return
+    y = rng.normal(size=(x.size, k))
+    if seed % 3 == 0:
+        y[rng.integers(0, x.size)] = y[0]  # flat and repeated values: PCHIP's special cases
+    y[:, 0] = np.cumsum(np.abs(y[:, 0]))  # a monotone column too
+    q = np.append(rng.uniform(x[0], x[-1], 5), x)
+    build = SCORE_INTERPOLATIONS[name]
+    whole = build(x, y)(q)
+    s = SCORE_SUPPORT[name]
+    for qi, want in zip(q, whole):
+        j = min(int(np.searchsorted(x, qi, side="right")) - 1, x.size - 2)
+        lo, hi = max(j - s, 0), min(j + s + 2, x.size)
+        np.testing.assert_array_equal(build(x[lo:hi], y[lo:hi])(np.array([qi]))[0], want)
+
+
+def test_predict_near_equals_predict():
+    w, c = _spectrum(25, 6, 5)
+    for interpolation in SCORE_INTERPOLATIONS:
+        model = SpectralPCA(interpolation=interpolation, cross_validate=False).fit(w, c)
+        for q in np.linspace(w[0], w[-1], 31):
+            np.testing.assert_array_equal(model._predict_near([q]), model.predict([q]))
+
+
+# -- reading CSV a block of rows at a time -----------------------------------------------
+_ATTRS = ("tissue", "wavelength_nm", "theta_upper_deg", "cumulative", "source",
+          "estimated_error_pct", "reconstruction_error_pct", "interpolation", "_theta_nodes",
+          "_cum_nodes", "_x_nodes")
+
+
+def _same_profiles(a, b):
+    assert len(a) == len(b)
+    for p, q in zip(a, b):
+        for name in _ATTRS:
+            x, y = getattr(p, name), getattr(q, name)
+            if isinstance(x, np.ndarray):
+                assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+                assert not x.flags.writeable or name.startswith("_")
+            else:
+                assert type(x) is type(y) and x == y, name
+        assert dict(p.provenance) == dict(q.provenance)
+        assert type(p.provenance["resolution_pct"]) is float
+
+
+def _row_by_row(text, **kw):
+    """parse_csv with the block reader switched off: every row through _parse_row."""
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(loader, "_plain_rows", lambda *a, **k: None)
+        return parse_csv(text, **kw)
+
+
+def _took_blocks(text, renormalize=False):
+    lines = loader._LINE_END.split(text)
+    _, header, _, start = loader._preamble(lines, "x")
+    return loader._plain_rows(lines[start:], len(header), renormalize) is not None
+
+
+@st.composite
+def _plain_files(draw):
+    """A valid file of plain rows: names, wavelengths and cumulative percentages written in
+    the many ways a plain decimal can be (leading zeros, '.5', '5.', trailing zeros)."""
+    m = draw(st.integers(1, 6))
+    edges = sorted(draw(st.sets(st.integers(1, 1800), min_size=m, max_size=m)))
+    header = "tissue,wavelength_nm," + ",".join(f"{e / 10:g}" for e in edges)
+    renormalize = draw(st.booleans())
+
+    def plain(units, d):
+        text = f"{units / 10 ** d:.{d}f}"
+        style = draw(st.integers(0, 4))
+        if style == 1 and text.startswith("0."):
+            text = text[1:]
+        elif style == 2 and d == 0:
+            text += "."
+        elif style == 3:
+            text = "0" + text
+        elif style == 4 and d:
+            text += "0"
+        return text
+
+    rows, seen = [], set()
+    for _ in range(draw(st.integers(1, 25))):
+        tissue = draw(st.sampled_from(["skin", "A", "b-2", "Stratum_corneum"]))
+        d_wl = draw(st.integers(0, 4))
+        wl_units = draw(st.integers(10 * 10 ** d_wl, 2000 * 10 ** d_wl))
+        if (tissue, wl_units / 10 ** d_wl) in seen:
+            continue
+        seen.add((tissue, wl_units / 10 ** d_wl))
+        d = draw(st.integers(0, 6))
+        if renormalize:
+            last = draw(st.integers(1, 100 * 10 ** d))
+        else:
+            last = draw(st.sampled_from([100 * 10 ** d, 100 * 10 ** d - (5 * 10 ** d) // 100]))
+        values = sorted(draw(st.lists(st.integers(0, last), min_size=m - 1, max_size=m - 1)))
+        cells = [plain(v, d) for v in values + [last]]
+        if not renormalize and last == 100 * 10 ** d and draw(st.booleans()):
+            cells[-1] = "100"
+        rows.append(f"{tissue},{plain(wl_units, d_wl)}," + ",".join(cells))
+    newline = draw(st.sampled_from(["\n", "\r\n", "\r"]))
+    lines = [header] + rows
+    if draw(st.booleans()):
+        lines.insert(1, "")
+    text = draw(st.sampled_from(["", "# a comment\n# and another\n"])) + newline.join(lines)
+    return text + draw(st.sampled_from(["", newline, newline * 2])), renormalize
+
+
+@settings(max_examples=150, deadline=None)
+@given(_plain_files(), st.sampled_from([1, 2, 3, 8192]))
+def test_block_reader_equals_the_row_reader_on_plain_files(case, block_rows):
+    text, renormalize = case
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(loader, "_BLOCK_ROWS", block_rows)
+        assert _took_blocks(text, renormalize)
+        fast = parse_csv(text, renormalize=renormalize)
+    _same_profiles(fast, _row_by_row(text, renormalize=renormalize))
+
+
+HEADER = "tissue,wavelength_nm,2.5,7.5,12.5"
+ROWS = ["skin,500,10.0,60.0,100.0", "skin,501,10.5,60.0,100", "fat,500,1,2,99.96"]
+
+
+@pytest.mark.parametrize("bad_row", [
+    "skin,2_54,10,60,100", "skin,500,4_0.2,60,100", "skin,1e308,10,60,100",
+    "skin,1e9,10,60,100", "skin,1e-300,10,60,100", "skin,5,10,60,100", "skin,2000000,10,60,100",
+    "skin,500,10,60,100.5", "skin,500,60,10,100", "skin,500.0,10,60,100", "skin,500,10,60",
+    "skin,500,10,60,100,1", "bad/name,600,10,60,100", "9skin,600,10,60,100", ",600,10,60,100",
+    "skin,600,,60,100", "skin,600,1.2.3,60,100", "skin,600,.,60,100", "skin,600,nan,60,100",
+    "skin,600,inf,60,100", "skin,600,10,60,99.9", "skin,600,0,0,0",
+    "skin,600,٣,60,100", "skin,600,1" + "0" * 400 + ",60,100", "skin," + "9" * 400 + ",10,60,100",
+    "skin,600,10,60,1" + "0" * 30, 'skin,600,"10",60,"x"', "skin,600,10,60,100 x",
+    "s" * 200_000 + ",600,10,60,100",
+])
+@pytest.mark.parametrize("where", [0, 2, 3])
+def test_block_reader_refuses_what_the_row_reader_refuses(monkeypatch, bad_row, where):
+    rows = ROWS[:where] + [bad_row] + ROWS[where:]
+    text = HEADER + "\n" + "\n".join(rows) + "\n"
+    with pytest.raises(DataFileError) as want:
+        _row_by_row(text, name="m.csv")
+    monkeypatch.setattr(loader, "_BLOCK_ROWS", 2)
+    assert not _took_blocks(text)
+    with pytest.raises(DataFileError) as got:
+        parse_csv(text, name="m.csv")
+    assert str(got.value) == str(want.value)
+    assert got.value.__dict__ == want.value.__dict__
+
+
+@pytest.mark.parametrize("odd_row", [
+    "skin,+600,10,60,100", "skin,6e2,10,60,100", "skin,600,1e1,60,100", " skin , 600 ,10,60,100",
+    '"skin","600",10,60,100', "skin,600,10,60,100 ", "# a comment after the header",
+    "   ", "skin,600,10,60,1e2", "skin,600,-0,60,100",
+])
+def test_rows_that_are_not_plain_are_read_row_by_row(odd_row):
+    text = HEADER + "\n" + "\n".join(ROWS + [odd_row]) + "\n"
+    assert not _took_blocks(text)
+    _same_profiles(parse_csv(text), _row_by_row(text))
+
+
+def test_a_cell_beyond_the_csv_field_limit_is_one_line_not_a_traceback():
+    for text in (HEADER + "\n" + "s" * 200_000 + ",600,10,60,100\n",
+                 "tissue,wavelength_nm," + "1" * 200_000 + "\nskin,600,100\n"):
+        with pytest.raises(DataFileError, match="line [12]: is not readable as CSV"):
+            parse_csv(text)
+
+
+def test_renormalize_in_blocks_refuses_a_zero_last_value(monkeypatch):
+    text = HEADER + "\nskin,500,0,0,0\n"
+    assert not _took_blocks(text, renormalize=True)
+    with pytest.raises(DataFileError, match="not 100"):
+        parse_csv(text, renormalize=True)
+    text = HEADER + "\nskin,500,1,2,50\nskin,600,10,20,100\n"
+    assert _took_blocks(text, renormalize=True)
+    _same_profiles(parse_csv(text, renormalize=True),
+                   _row_by_row(text, renormalize=True))
+
+
+def test_a_low_decimal_precision_sends_long_cells_row_by_row(monkeypatch):
+    """float(Decimal(cell) / 100) rounds to the context's precision first: the block reader
+    steps aside when a cell has more digits than that."""
+    import decimal
+
+    text = HEADER + "\nskin,500,10.123456,60.654321,100\n"
+    with decimal.localcontext(prec=5):
+        assert not _took_blocks(text)
+        _same_profiles(parse_csv(text), _row_by_row(text))
+    assert _took_blocks(text)
+
+
+def test_resolution_counts_the_value_cells_only(monkeypatch):
+    text = HEADER + "\nskin,500.12345,10.5,60.25,100\nskin,600,1,2.125,100\n"
+    (p, _) = parse_csv(text)
+    assert p.provenance["resolution_pct"] == 10.0 ** -3
+    _same_profiles(parse_csv(text), _row_by_row(text))
+
+
+def test_a_file_of_many_blocks(monkeypatch):
+    from phasedb.validation.bench import synthetic_csv
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "s.csv"
+        synthetic_csv(path, 300)
+        text = path.read_text()
+    monkeypatch.setattr(loader, "_BLOCK_ROWS", 64)
+    assert _took_blocks(text)
+    _same_profiles(parse_csv(text), _row_by_row(text))
+
+
+# -- profiles in bulk -------------------------------------------------------------------
+def test_profile_rows_equal_profiles_one_by_one():
+    w, c = _spectrum(7, 5, 3)
+    theta = [5.0, 10.0, 30.0, 90.0, 180.0]
+    names = ["a", "b", "a", "c", "a", "b", "a"]
+    bulk = Profile._rows(names, w, theta, c, source="model", provenance={"file": "x"})
+    one = [Profile(t, wi, theta, ci, source="model", provenance={"file": "x"})
+           for t, wi, ci in zip(names, w, c)]
+    assert bulk == one
+    for p, q in zip(bulk, one):
+        assert vars(p).keys() == vars(q).keys()
+        for k in vars(q):
+            x, y = getattr(p, k), getattr(q, k)
+            if isinstance(x, np.ndarray):
+                assert x.tobytes() == y.tobytes()
+            elif k == "provenance":
+                assert dict(x) == dict(y)
+            else:
+                assert x == y or x is y
+        assert p.cdf(0.3) == q.cdf(0.3) and p.mean_cosine == q.mean_cosine
+
+
+@pytest.mark.parametrize("change", ["decreasing", "last", "nan", "wavelength", "theta", "name",
+                                    "source"])
+def test_profile_rows_raise_what_profile_raises(change):
+    w, c = _spectrum(4, 3, 9)
+    c = c.copy()
+    theta = np.array([10.0, 20.0, 30.0])
+    names = ["a"] * 4
+    source = "measured"
+    if change == "decreasing":
+        c[2, 1] = c[2, 0] - 0.01
+    elif change == "last":
+        c[1, -1] = 1.0 - 1e-16
+    elif change == "nan":
+        c[3, 0] = np.nan
+    elif change == "wavelength":
+        w = w.copy()
+        w[0] = -1.0
+    elif change == "theta":
+        theta = np.array([10.0, 10.0, 30.0])
+    elif change == "name":
+        names = ["a", "", "a", "a"]
+    else:
+        source = "guessed"
+    with pytest.raises(ParameterError) as want:
+        [Profile(t, wi, theta, ci, source=source) for t, wi, ci in zip(names, w, c)]
+    with pytest.raises(ParameterError) as got:
+        Profile._rows(names, w, theta, c, source=source)
+    assert str(got.value) == str(want.value)
+
+
+def test_profile_rows_refuse_mismatched_lengths():
+    w, c = _spectrum(4, 3, 9)
+    with pytest.raises(ParameterError, match="3 tissue names"):
+        Profile._rows(["a"] * 3, w, [1.0, 2.0, 3.0], c)
+    assert Profile._rows([], np.empty(0), [1.0], np.empty((0, 1))) == []
+
+
+# -- one BLAS thread --------------------------------------------------------------------
+def test_fit_does_not_depend_on_the_callers_blas_threads():
+    """LAPACK's SVD of a large matrix changes in the last bits with its thread count; the
+    fit runs on one thread whatever the caller set (a difference shows on 2+ cores)."""
+    import sklearn.decomposition  # noqa: F401 (its BLAS loaded before the limits below)
+    from threadpoolctl import threadpool_limits
+
+    w, c = _spectrum(100_000, 13, 4)
+    states = []
+    for threads in (1, 2):
+        with threadpool_limits(limits=threads, user_api="blas"):
+            model = SpectralPCA(n_components=5, cross_validate=False).fit(w, c)
+        states.append(model.to_state())
+    for key, value in states[0].items():
+        np.testing.assert_array_equal(np.asarray(value), np.asarray(states[1][key]), err_msg=key)
