@@ -386,3 +386,51 @@ def test_large_samples_come_from_the_core_stream(built):
         numba.set_num_threads(before)
     np.testing.assert_array_equal(built.sample(m, w, rng=12, between="nearest"),
                                   built.ppf(u, m, w, between="nearest"))
+
+
+@pytest.mark.parametrize("call", ["sample", "directions"])
+def test_large_calls_refuse_bad_photons_with_the_small_calls_messages(built, call):
+    """The compiled paths check materials and wavelengths in one pass (photon_bounds): the
+    same one-line errors as the numpy checks, wherever the bad photon sits."""
+    from phasedb.phase.compiled import COMPILED_MIN_SAMPLES
+
+    n = COMPILED_MIN_SAMPLES + 3
+
+    def run(m, w):
+        if call == "sample":
+            return built.sample(m, w, rng=1)
+        return built.directions([0.0, 0.0, 1.0], m, w, rng=1)
+
+    m = np.zeros(n, dtype=int)
+    w = np.full(n, 400.0)
+    assert run(m, w).shape[0] == n
+    for k in (0, n // 2, n - 1):
+        bad_m = m.copy()
+        bad_m[k] = 2
+        with pytest.raises(ParameterError, match="material index 2 is out of range"):
+            run(bad_m, w)
+        bad_m[k] = -1
+        with pytest.raises(ParameterError, match="material index -1 is out of range"):
+            run(bad_m, w)
+        for value, match in ((np.nan, "finite"), (np.inf, "finite"), (500.0, r"280-436 nm")):
+            bad_w = w.copy()
+            bad_w[k] = value
+            with pytest.raises(WavelengthError, match=match):
+                run(m, bad_w)
+
+
+def test_large_clamped_calls_accept_wavelengths_beyond_the_range(built):
+    from phasedb.phase import kernels as K
+    from phasedb.phase.compiled import COMPILED_MIN_SAMPLES
+    from phasedb.phase.packing import stream_key
+
+    n = COMPILED_MIN_SAMPLES + 3
+    m = np.zeros(n, dtype=int)
+    w = np.linspace(100.0, 900.0, n)
+    got = built.sample(m, w, rng=4, extrapolate="clamp")
+    u = K.stream_uniforms(stream_key(np.random.default_rng(4)), n, 1)[0]
+    np.testing.assert_array_equal(got, built.ppf(u, m, np.clip(w, 280.0, 436.0)))
+    d = built.directions([0.0, 0.0, 1.0], m, w, rng=4, extrapolate="clamp")
+    assert np.all(np.isfinite(d))
+    with pytest.raises(ParameterError, match="extrapolate must be"):
+        built.directions([0.0, 0.0, 1.0], m, w, rng=4, extrapolate="bogus")

@@ -906,28 +906,46 @@ def wavelength_bracket(wl, uniform, w0, step, w):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy", nogil=True, boundscheck=False)
-def _tableset_rows(wl, uniform, w0, step, nearest, mode, m, w, first, count, rows,
+def _tableset_rows(wl, uniform, w0, step, nearest, mode, clamp, m, w, first, count, rows,
                    weight):  # pragma: no cover - compiled
     """Stage 1 of a table set's block: each photon's first row and its weight toward the
     next one (``rows[i] + 1``, the next built wavelength; the same row when only one
-    wavelength is built, with weight 0)."""
+    wavelength is built, with weight 0).
+
+    Returns whether every photon is valid: a material in ``0 .. M - 1`` (``M =
+    nearest.size``) and a finite wavelength within 1e-9 nm of the built range (anywhere,
+    with ``clamp``). Checked here, as the photons are read, rather than in a pass of their
+    own; an invalid photon is read as material 0 at the first built wavelength, so that
+    nothing is read out of bounds, and the caller refuses the call.
+    """
     W = wl.size
+    M = nearest.size
+    lo = wl[0] - 1e-9
+    hi = wl[W - 1] + 1e-9
+    ok = True
     for i in range(count):
         mi = m[first + i]
+        wi = w[first + i]
+        good = mi >= 0 and mi < M and math.isfinite(wi) and (clamp or (wi >= lo and wi <= hi))
+        if not good:
+            ok = False
+            mi = 0
+            wi = wl[0]
         if W == 1:
             rows[i] = mi
             weight[i] = 0.0
             continue
-        k, t = wavelength_bracket(wl, uniform, w0, step, w[first + i])
+        k, t = wavelength_bracket(wl, uniform, w0, step, wi)
         if mode == 1 or (mode == 0 and nearest[mi]):  # the nearer built wavelength
             t = 1.0 if t >= 0.5 else 0.0
         rows[i] = mi * W + k
         weight[i] = t
+    return ok
 
 
 @njit(cache=True, error_model="numpy", nogil=True, boundscheck=False)
 def _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uniform, w0,
-                          step, nearest, mode, m, w, first, q, out, count, rows,
+                          step, nearest, mode, clamp, m, w, first, q, out, count, rows,
                           weight):  # pragma: no cover - compiled
     """Angles of photons ``first .. first + count - 1`` at ``q[0 .. count - 1]`` into
     ``out[0 .. count - 1]``; ``rows`` and ``weight`` are scratch of ``count`` entries.
@@ -941,7 +959,8 @@ def _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, 
     cost more than the arithmetic. The arithmetic of :func:`table_theta_at`: the same
     interval, the same bits.
     """
-    _tableset_rows(wl, uniform, w0, step, nearest, mode, m, w, first, count, rows, weight)
+    ok = _tableset_rows(wl, uniform, w0, step, nearest, mode, clamp, m, w, first, count, rows,
+                        weight)
     nxt = 1 if wl.size > 1 else 0
     if kind != KIND_TABLE_THETA:  # the step table, or 1 - cos tables: the per-row helper
         for i in range(count):
@@ -952,7 +971,7 @@ def _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, 
                                 int(head[a + nxt, 1]), x)
             t = weight[i]
             out[i] = ta * (1.0 - t) + tb * t  # exactly ta at t = 0, tb at t = 1
-        return
+        return ok
     # Unsigned indices throughout (see the table helpers above).
     one, two, three = _U1, _U2, _U3
     unxt = np.uint64(nxt)
@@ -985,35 +1004,47 @@ def _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, 
         tb = min(real[kb + one] + (x - real[kb]) * real[kb + two], real[rb])
         t = weight[i]
         out[i] = ta * (1.0 - t) + tb * t  # exactly ta at t = 0, tb at t = 1
+    return ok
+
+
+# The drivers return whether every photon was valid (see _tableset_rows): the caller then
+# refuses the call with the error of the numpy checks.
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
 def tableset_theta(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uniform, w0, step,
-                   nearest, mode, m, w, q, out):  # pragma: no cover - compiled
+                   nearest, mode, clamp, m, w, q, out):  # pragma: no cover - compiled
     """Polar angles of photons (materials ``m``, wavelengths ``w``) at probabilities ``q``.
 
-    ``head``, ``grid``, ``index``, ``cell_j``, ``cell_q``, ``exact``: the packed tables and their
-    split cells (:func:`_tableset_theta_block`).
+    ``head``, ``grid``, ``index``, ``cell_j``, ``cell_q``, ``exact``: the packed tables and
+    their split cells (:func:`_tableset_theta_block`); ``clamp``: wavelengths outside the
+    built range are valid (read at the end tables).
     """
     n = q.size
-    for c in prange((n + CHUNK - 1) // CHUNK):
+    nc = (n + CHUNK - 1) // CHUNK
+    valid = np.ones(nc, np.bool_)
+    for c in prange(nc):
         rows = np.empty(BLOCK, np.int64)
         weight = np.empty(BLOCK)
         a = c * CHUNK
         for b0 in range(a, min(n, a + CHUNK), BLOCK):
             cnt = min(BLOCK, n - b0)
-            _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, wl,
-                                  uniform, w0, step, nearest, mode, m, w, b0, q[b0:b0 + cnt],
-                                  out[b0:b0 + cnt], cnt, rows, weight)
+            if not _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact,
+                                         wl, uniform, w0, step, nearest, mode, clamp, m, w, b0,
+                                         q[b0:b0 + cnt], out[b0:b0 + cnt], cnt, rows, weight):
+                valid[c] = False
+    return valid.all()
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
 def tableset_sample(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uniform, w0,
-                    step, nearest, mode, m, w, key, out):  # pragma: no cover - compiled
+                    step, nearest, mode, clamp, m, w, key, out):  # pragma: no cover - compiled
     """:func:`tableset_theta` at uniforms the kernel draws: one per photon, the stream of
     :func:`stream_uniforms` with one uniform per sample."""
     n = out.size
-    for c in prange((n + CHUNK - 1) // CHUNK):
+    nc = (n + CHUNK - 1) // CHUNK
+    valid = np.ones(nc, np.bool_)
+    for c in prange(nc):
         u = np.empty((1, BLOCK))
         rows = np.empty(BLOCK, np.int64)
         weight = np.empty(BLOCK)
@@ -1021,19 +1052,23 @@ def tableset_sample(kind, real, head, grid, index, cell_j, cell_q, exact, wl, un
         for b0 in range(a, min(n, a + CHUNK), BLOCK):
             cnt = min(BLOCK, n - b0)
             _fill_uniforms(key, b0, u, cnt, 1)
-            _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, wl,
-                                  uniform, w0, step, nearest, mode, m, w, b0, u[0],
-                                  out[b0:b0 + cnt], cnt, rows, weight)
+            if not _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact,
+                                         wl, uniform, w0, step, nearest, mode, clamp, m, w, b0,
+                                         u[0], out[b0:b0 + cnt], cnt, rows, weight):
+                valid[c] = False
+    return valid.all()
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
 def tableset_directions(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uniform, w0,
-                        step, nearest, mode, m, w, incident, key,
+                        step, nearest, mode, clamp, m, w, incident, key,
                         out):  # pragma: no cover - compiled
     """Scattered directions of photons (materials ``m``, wavelengths ``w``), uniforms drawn
     in the kernel (the streams of :func:`directions_fused`: angle, azimuth)."""
     n = out.shape[0]
-    for c in prange((n + CHUNK - 1) // CHUNK):
+    nc = (n + CHUNK - 1) // CHUNK
+    valid = np.ones(nc, np.bool_)
+    for c in prange(nc):
         u = np.empty((2, BLOCK))
         omc = np.empty(BLOCK)
         sn = np.empty(BLOCK)
@@ -1044,24 +1079,28 @@ def tableset_directions(kind, real, head, grid, index, cell_j, cell_q, exact, wl
         for b0 in range(a, min(n, a + CHUNK), BLOCK):
             mm = min(BLOCK, n - b0)
             _fill_uniforms(key, b0, u, mm, 2)
-            _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, wl,
-                                  uniform, w0, step, nearest, mode, m, w, b0, u[0], sn, mm,
-                                  rows, weight)
+            if not _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact,
+                                         wl, uniform, w0, step, nearest, mode, clamp, m, w, b0,
+                                         u[0], sn, mm, rows, weight):
+                valid[c] = False
             for i in range(mm):
                 t, cc = half_angle_sin_cos(sn[i])
                 omc[i] = 2.0 * t * t
                 sn[i] = 2.0 * t * cc
             _direction_block(incident, b0, u, mm, omc, sn, vec, out)
+    return valid.all()
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
 def tableset_directions32(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uniform,
-                          w0, step, nearest, mode, m, w, incident, key,
+                          w0, step, nearest, mode, clamp, m, w, incident, key,
                           out):  # pragma: no cover - compiled
     """:func:`tableset_directions` into a float32 ``out``: the angle in double, the half
     angle's sine and cosine, the azimuth and the rotation in float32."""
     n = out.shape[0]
-    for c in prange((n + CHUNK - 1) // CHUNK):
+    nc = (n + CHUNK - 1) // CHUNK
+    valid = np.ones(nc, np.bool_)
+    for c in prange(nc):
         u = np.empty((2, BLOCK))
         theta = np.empty(BLOCK)
         omc = np.empty(BLOCK, np.float32)
@@ -1073,11 +1112,13 @@ def tableset_directions32(kind, real, head, grid, index, cell_j, cell_q, exact, 
         for b0 in range(a, min(n, a + CHUNK), BLOCK):
             mm = min(BLOCK, n - b0)
             _fill_uniforms(key, b0, u, mm, 2)
-            _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, wl,
-                                  uniform, w0, step, nearest, mode, m, w, b0, u[0], theta, mm,
-                                  rows, weight)
+            if not _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact,
+                                         wl, uniform, w0, step, nearest, mode, clamp, m, w, b0,
+                                         u[0], theta, mm, rows, weight):
+                valid[c] = False
             for i in range(mm):
                 t, cc = half_angle_sin_cos32(theta[i])
                 omc[i] = _F2 * t * t
                 sn[i] = _F2 * t * cc
             _direction_block32(incident, b0, u, mm, omc, sn, vec, out)
+    return valid.all()

@@ -234,6 +234,21 @@ class TableSet:
 
     def material_index(self, material) -> np.ndarray:
         """Material indices (int array) from indices or names (str or array of str)."""
+        a = self._material_codes(material)
+        if a.size and (a.min() < 0 or a.max() >= self.n_materials):
+            self._refuse_material(a)
+        return a
+
+    def _refuse_material(self, a):
+        bad = a[(a < 0) | (a >= self.n_materials)].ravel()[0]
+        raise ParameterError(
+            f"material index {bad} is out of range; this table set has materials "
+            f"0..{self.n_materials - 1} ({', '.join(self.materials)})"
+        )
+
+    def _material_codes(self, material) -> np.ndarray:
+        """:meth:`material_index` without the range check (the compiled paths check the
+        range together with the wavelengths', in one pass)."""
         a = np.asarray(material)
         if a.dtype.kind in "US":
             names = {n: i for i, n in enumerate(self.materials)}
@@ -255,14 +270,7 @@ class TableSet:
                     f"material must be integer indices 0..{self.n_materials - 1} or names "
                     f"({', '.join(self.materials)}), got {bad!r} (dtype {a.dtype})"
                 )
-        a = a.astype(np.intp, copy=False)
-        if a.size and (a.min() < 0 or a.max() >= self.n_materials):
-            bad = a[(a < 0) | (a >= self.n_materials)].ravel()[0]
-            raise ParameterError(
-                f"material index {bad} is out of range; this table set has materials "
-                f"0..{self.n_materials - 1} ({', '.join(self.materials)})"
-            )
-        return a
+        return a.astype(np.intp, copy=False)
 
     def table(self, material, wavelength_nm) -> LookupTable:
         """The built :class:`LookupTable` of one material at one built wavelength."""
@@ -305,12 +313,17 @@ class TableSet:
         return int(self.nodes.nbytes)
 
     # -- sampling --------------------------------------------------------------------------
-    def _check_range(self, w, extrapolate):
-        """Refuse non-finite wavelengths, and those outside the built range unless clamped."""
+    def _check_range(self, w, extrapolate, bounds=None):
+        """Refuse non-finite wavelengths, and those outside the built range unless clamped
+        (``bounds``: their ``(min, max, any not finite)`` if already known)."""
         if w.size == 0:
             return
-        wmin, wmax = float(np.min(w)), float(np.max(w))
-        if not (math.isfinite(wmin) and math.isfinite(wmax)):
+        if bounds is None:
+            wmin, wmax = float(np.min(w)), float(np.max(w))
+            bad = not (math.isfinite(wmin) and math.isfinite(wmax))
+        else:
+            wmin, wmax, bad = bounds
+        if bad:
             raise WavelengthError("photon wavelengths must be finite numbers (nm)")
         lo, hi = self.wavelengths_nm[0], self.wavelengths_nm[-1]
         if wmin < lo - 1e-9 or wmax > hi + 1e-9:
@@ -393,6 +406,21 @@ class TableSet:
         np.minimum(out, np.take(self._tmax, rows), out=out)
         return out
 
+    def _compiled_inputs(self, m, w, between, extrapolate):
+        """Contiguous material codes and wavelengths for the compiled core, which checks
+        them as it reads them (:func:`phasedb.phase.kernels._tableset_rows`)."""
+        self._check_between(between)
+        if extrapolate is not None and extrapolate != "clamp":
+            raise ParameterError(f"extrapolate must be None or 'clamp', got {extrapolate!r}")
+        return (np.ascontiguousarray(m, dtype=np.intp).ravel(),
+                np.ascontiguousarray(w, dtype=np.float64).ravel())
+
+    def _refuse_photons(self, m, w, extrapolate):
+        """The compiled core found an invalid photon: raise the numpy checks' error."""
+        self.material_index(m)
+        self._check_range(w, extrapolate)
+        raise RuntimeError("the compiled core refused photons that the numpy checks accept")
+
     @staticmethod
     def _check_between(between):
         if between not in (None, "interpolate", "nearest"):
@@ -400,11 +428,12 @@ class TableSet:
                 f"between must be None, 'interpolate' or 'nearest', got {between!r}"
             )
 
-    def _compiled_args(self, between):
+    def _compiled_args(self, between, extrapolate=None):
         mode = {None: 0, "nearest": 1, "interpolate": 2}[between]
         return (self._kind_code, self._real, self._head, self._grid, self._index, self._cell_j,
-                self._cell_q, self._cells_exact, self.wavelengths_nm, self._uniform_step, float(self.wavelengths_nm[0]),
-                self._step, self._nearest, mode)
+                self._cell_q, self._cells_exact, self.wavelengths_nm, self._uniform_step,
+                float(self.wavelengths_nm[0]), self._step, self._nearest, mode,
+                extrapolate == "clamp")
 
     def _evaluate(self, q, m, w, extrapolate, between):
         q = np.ascontiguousarray(q, dtype=np.float64).ravel()
@@ -421,7 +450,8 @@ class TableSet:
             else:  # small calls: only if an earlier call compiled it
                 theta = compiled_if_ready("tableset_theta")
         if theta is not None:
-            theta(*self._compiled_args(between), m, w, q, out)
+            if not theta(*self._compiled_args(between, extrapolate), m, w, q, out):
+                self._refuse_photons(m, w, extrapolate)
             return out
         tmp = np.empty(min(q.size, _CHUNK))
         for a in range(0, q.size, _CHUNK):
@@ -440,10 +470,12 @@ class TableSet:
                 o += b
         return out
 
-    def _broadcast(self, q, material, wavelength_nm, extrapolate=None):
+    def _broadcast(self, q, material, wavelength_nm, extrapolate=None, checked=True):
+        """Broadcast shape, material codes and wavelengths; ``checked=False`` leaves the
+        material range to :meth:`_compiled_inputs`."""
         if extrapolate is not None and extrapolate != "clamp":  # checked in range too
             raise ParameterError(f"extrapolate must be None or 'clamp', got {extrapolate!r}")
-        m = self.material_index(material)
+        m = self.material_index(material) if checked else self._material_codes(material)
         w = numeric_array(wavelength_nm, "wavelength_nm").astype(np.float64, copy=False)
         shapes = (m.shape, w.shape) if q is None else (np.shape(q), m.shape, w.shape)
         try:
@@ -499,20 +531,20 @@ class TableSet:
         ``ppf(stream_uniforms(stream_key(rng), n, 1)[0], ...)`` (:mod:`phasedb.phase.kernels`)
         to the last bit.
         """
-        shape, m, w = self._broadcast(None, material, wavelength_nm, extrapolate)
+        shape, m, w = self._broadcast(None, material, wavelength_nm, extrapolate, checked=False)
         check_size(shape, "the photons' shape (material, wavelength_nm broadcast)", bytes_per_item=40)
         m, w = np.broadcast_to(m, shape), np.broadcast_to(w, shape)
         n = int(np.prod(shape))
         core = compiled_core() if n >= COMPILED_MIN_SAMPLES and self.kind != "mu" else None
         if core is not None:
-            mf = np.ascontiguousarray(m, dtype=np.intp).ravel()
-            wf = np.ascontiguousarray(w, dtype=np.float64).ravel()
-            self._check_range(wf, extrapolate)
-            self._check_between(between)
+            mf, wf = self._compiled_inputs(m, w, between, extrapolate)
             out = np.empty(n)
-            core.tableset_sample(*self._compiled_args(between), mf, wf, stream_key(as_rng(rng)),
-                                 out)
+            if not core.tableset_sample(*self._compiled_args(between, extrapolate), mf, wf,
+                                        stream_key(as_rng(rng)), out):
+                self._refuse_photons(mf, wf, extrapolate)
             return out.reshape(shape)
+        if m.size and (m.min() < 0 or m.max() >= self.n_materials):
+            self._refuse_material(m)
         q = as_rng(rng).random(shape)
         return self._evaluate(q, m, w, extrapolate, between).reshape(shape)
 
@@ -555,21 +587,19 @@ class TableSet:
         inc = np.asarray(incident, dtype=np.float64)
         if inc.ndim == 0 or inc.shape[-1] != 3:
             raise ParameterError(f"incident must have shape (..., 3), got {inc.shape}")
-        shape = np.broadcast_shapes(inc.shape[:-1], np.shape(self.material_index(material)),
-                                    np.shape(wavelength_nm))
+        codes = self._material_codes(material)
+        shape = np.broadcast_shapes(inc.shape[:-1], codes.shape, np.shape(wavelength_nm))
         check_size(shape, "the photons' shape (incident, material, wavelength_nm broadcast)",
                    bytes_per_item=96)
         out, dtype = direction_output(out, shape, dtype)
-        m = np.broadcast_to(self.material_index(material), shape)
+        m = np.broadcast_to(codes, shape)
         w = np.broadcast_to(np.asarray(wavelength_nm, dtype=np.float64), shape)
         n = int(np.prod(shape))
         core = compiled_core() if n >= COMPILED_MIN_SAMPLES else None
         if core is not None and between in (None, "interpolate", "nearest"):
             # One pass in the compiled core: uniforms (its own counter-based stream, keyed
             # by one draw from rng), angle and direction (phasedb.phase.kernels).
-            mf = np.ascontiguousarray(m, dtype=np.intp).ravel()
-            wf = np.ascontiguousarray(w, dtype=np.float64).ravel()
-            self._check_range(wf, extrapolate)
+            mf, wf = self._compiled_inputs(m, w, between, extrapolate)
             nv = unit_vectors(inc)
             nv = nv.reshape(1, 3) if nv.ndim == 1 else np.ascontiguousarray(
                 np.broadcast_to(nv, shape + (3,))).reshape(-1, 3)
@@ -577,7 +607,8 @@ class TableSet:
             key = stream_key(rng)
             fused = (core.tableset_directions32 if flat.dtype == np.float32
                      else core.tableset_directions)
-            fused(*self._compiled_args(between), mf, wf, nv, key, flat)
+            if not fused(*self._compiled_args(between, extrapolate), mf, wf, nv, key, flat):
+                self._refuse_photons(mf, wf, extrapolate)
             return flat.reshape(shape + (3,)) if out is None else out
         theta = self.sample(m, w, rng=rng, extrapolate=extrapolate, between=between)
         phi = rng.random(shape) * (2.0 * np.pi)
