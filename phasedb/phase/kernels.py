@@ -924,27 +924,27 @@ def _tableset_rows(wl, uniform, w0, step, nearest, mode, clamp, m, w, first, cou
     """
     W = wl.size
     M = nearest.size
-    lo = wl[0] - 1e-9
-    hi = wl[W - 1] + 1e-9
-    ok = True
+    lo = -np.inf if clamp else wl[0] - 1e-9
+    hi = np.inf if clamp else wl[W - 1] + 1e-9
+    bad = 0
+    # Selects, not branches, and the per-material look-up only when the materials differ
+    # (mode 0): for evenly spaced wavelengths the loop then vectorises.
     for i in range(count):
         mi = m[first + i]
         wi = w[first + i]
-        good = mi >= 0 and mi < M and math.isfinite(wi) and (clamp or (wi >= lo and wi <= hi))
-        if not good:
-            ok = False
-            mi = 0
-            wi = wl[0]
+        good = (mi >= 0) & (mi < M) & (wi - wi == 0.0) & (wi >= lo) & (wi <= hi)
+        bad += not good
+        mi = mi if good else 0
+        wi = wi if good else w0
         if W == 1:
             rows[i] = mi
             weight[i] = 0.0
             continue
         k, t = wavelength_bracket(wl, uniform, w0, step, wi)
-        if mode == 1 or (mode == 0 and nearest[mi]):  # the nearer built wavelength
-            t = 1.0 if t >= 0.5 else 0.0
+        near = nearest[mi] if mode == 0 else mode == 1
         rows[i] = mi * W + k
-        weight[i] = t
-    return ok
+        weight[i] = (1.0 if t >= 0.5 else 0.0) if near else t  # the nearer built wavelength
+    return bad == 0
 
 
 @njit(cache=True, error_model="numpy", nogil=True, boundscheck=False)
@@ -955,10 +955,11 @@ def _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, 
     ``out[0 .. count - 1]``; ``rows`` and ``weight`` are scratch of ``count`` entries.
 
     ``head`` (rows, 3), uint64, holds each table's offset in ``real``, its offset in
-    ``index`` and its offset in ``cell_j`` / ``cell_q``; ``grid`` (rows, 2), float64, its
-    interval count and its split-cell count (0: the uniform grid ``floor(q T)``) (:func:`phasedb.phase.packing.split_cells`): the
+    ``index`` and its offset in ``cell_j`` / ``cell_q``; ``grid`` (rows,), float64, its
+    cell count: the split cells of a guided table, or for a table on the uniform grid
+    ``j / T`` the T cells ``cell_j = j``, ``cell_q = inf`` (the read-out ``floor(q T)``) (:func:`phasedb.phase.packing.split_cells`): the
     interval is ``cell_j + (q >= cell_q)``, then (only where a table could not be split
-    finely enough, ``exact`` False) a walk that is never entered otherwise. Both rows'
+    finely enough, ``exact`` False) a walk on the guided tables, never entered otherwise. Both rows'
     look-ups are written out in one loop body: as calls, with their many arguments, they
     cost more than the arithmetic. The arithmetic of :func:`table_theta_at`: the same
     interval, the same bits.
@@ -985,22 +986,16 @@ def _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, 
         b = a + unxt
         ra, ca = head[a, 0], head[a, 2]
         rb, cb = head[b, 0], head[b, 2]
-        na, ga = grid[a, 0], grid[a, 1]
-        nb, gb = grid[b, 0], grid[b, 1]
-        if ga == 0.0:
-            ja = np.uint64(x * na)
-        else:
-            c = ca + np.uint64(x * ga)
-            ja = cell_j[c] + np.uint64(x >= cell_q[c])
-        if gb == 0.0:
-            jb = np.uint64(x * nb)
-        else:
-            c = cb + np.uint64(x * gb)
-            jb = cell_j[c] + np.uint64(x >= cell_q[c])
-        if not exact:
-            while ga != 0.0 and x >= real[ra + three * ja + _U4]:
+        c = ca + np.uint64(x * grid[a])
+        ja = cell_j[c] + np.uint64(x >= cell_q[c])
+        c = cb + np.uint64(x * grid[b])
+        jb = cell_j[c] + np.uint64(x >= cell_q[c])
+        if not exact:  # guided tables only (index[io + 1] = G > 0) walk on
+            ga = index[head[a, 1] + one] != 0
+            gb = index[head[b, 1] + one] != 0
+            while ga and x >= real[ra + three * ja + _U4]:
                 ja += one
-            while gb != 0.0 and x >= real[rb + three * jb + _U4]:
+            while gb and x >= real[rb + three * jb + _U4]:
                 jb += one
         ka = ra + one + three * ja
         kb = rb + one + three * jb

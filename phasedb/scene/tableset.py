@@ -201,11 +201,12 @@ class TableSet:
         self._cells_exact = True
         pos_c = 0
         for r in range(M * W):
-            if self._index[io[r] + 1] == 0:  # the uniform grid: floor(q T), no cells
-                continue
             T = int(self._index[io[r]])
-            cj, cq, exact = split_cells(self._real[ro[r] + 1: ro[r] + 2 + 3 * T: 3])
-            self._cells_exact &= exact
+            if self._index[io[r] + 1] == 0:  # the uniform grid: cell j is interval j
+                cj, cq = np.arange(T + 1, dtype=np.int64), np.full(T + 1, np.inf)
+            else:
+                cj, cq, exact = split_cells(self._real[ro[r] + 1: ro[r] + 2 + 3 * T: 3])
+                self._cells_exact &= exact
             cells_j.append(cj)
             cells_q.append(cq)
             n_cells[r], cell_at[r] = cj.size - 1, pos_c
@@ -214,7 +215,7 @@ class TableSet:
         self._cell_q = np.concatenate(cells_q) if cells_q else np.zeros(1)
         # Unsigned: the core's indices then need no negative-index wrap-around.
         self._head = np.stack([ro, io, cell_at], axis=1).astype(np.uint64)
-        self._grid = np.stack([self._index[io], n_cells], axis=1).astype(np.float64)
+        self._grid = n_cells.astype(np.float64)
         self._K = self._index[io].astype(np.float64)  # intervals per row
         self._G = self._index[io + 1]
         self._any_guide = bool(np.any(self._G))
@@ -429,7 +430,10 @@ class TableSet:
             )
 
     def _compiled_args(self, between, extrapolate=None):
+        # 0: each material its own mode; 1: nearest for all; 2: interpolate for all.
         mode = {None: 0, "nearest": 1, "interpolate": 2}[between]
+        if mode == 0 and (self._all_nearest or not self._any_nearest):
+            mode = 1 if self._all_nearest else 2
         return (self._kind_code, self._real, self._head, self._grid, self._index, self._cell_j,
                 self._cell_q, self._cells_exact, self.wavelengths_nm, self._uniform_step,
                 float(self.wavelengths_nm[0]), self._step, self._nearest, mode,

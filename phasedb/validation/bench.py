@@ -45,18 +45,21 @@ def best_time_s(fn: Callable[[], object], *, repeat: int = 5, number: int = 1) -
     return float(best)
 
 
-def best_times_s(fns: dict, *, repeat: int = 7) -> dict:
+def best_times_s(fns: dict, *, repeat: int = 7, self_timed=()) -> dict:
     """Best wall time in seconds of each callable, measured in interleaved rounds.
 
     Every round runs each function once, in turn, so a burst of load from elsewhere on the
-    machine slows all of them alike and their ratios stay meaningful.
+    machine slows all of them alike and their ratios stay meaningful; and each finds the
+    caches as the others left them. The callables named in ``self_timed`` return their own
+    time (a peer that must prepare its inputs outside the clock).
     """
     best = {k: np.inf for k in fns}
     for _ in range(repeat):
         for k, fn in fns.items():
             t0 = time.perf_counter()
-            fn()
-            best[k] = min(best[k], time.perf_counter() - t0)
+            got = fn()
+            elapsed = got if k in self_timed else time.perf_counter() - t0
+            best[k] = min(best[k], elapsed)
     return {k: float(v) for k, v in best.items()}
 
 
@@ -592,10 +595,6 @@ def _mitsuba_samplers(mi, dr, n: int, table_values):
     return {k: make(k, pf) for k, pf in phases.items()}, mean_cos
 
 
-def _self_timed_best(fn, repeat: int) -> float:
-    return float(min(fn() for _ in range(repeat)))
-
-
 @benchmark("peers")
 def _bench_peers(quick: bool):
     """Directions at renderer speed: phasedb's compiled core against Mitsuba 3 (llvm)."""
@@ -669,9 +668,10 @@ def _bench_peers(quick: bool):
         t0 = time.perf_counter()
         fn()
         compile_s[name] = time.perf_counter() - t0
-    times = best_times_s(fns, repeat=repeat)
-    rate = {k: n / v for k, v in times.items()}
+    label = {"tabphase": "Mitsuba 3 llvm_ad_rgb tabphase (1000 values), direction + pdf",
+             "hg": "Mitsuba 3 llvm_ad_rgb hg, direction + pdf"}
     mitsuba, why = _mitsuba_llvm()
+    peers = {}
     if mitsuba is not None:
         values = np.linspace(1.0, 0.01, 1000)
         mi_fns, mean_cos = _mitsuba_samplers(*mitsuba, n, values)
@@ -684,14 +684,13 @@ def _bench_peers(quick: bool):
         expected = {"hg": 0.9, "tabphase": float(np.trapezoid(mu_grid * values, mu_grid)
                                                  / np.trapezoid(values, mu_grid))}
         check = {k: (mean_cos(k), v) for k, v in expected.items()}
-        label = {"tabphase": "Mitsuba 3 llvm_ad_rgb tabphase (1000 values), direction + pdf",
-                 "hg": "Mitsuba 3 llvm_ad_rgb hg, direction + pdf"}
-        for name, fn in mi_fns.items():
-            rate[label[name]] = n / _self_timed_best(fn, repeat)
-        tab = rate[label["tabphase"]]
-        mhg = rate[label["hg"]]
-    else:
-        tab = mhg = None
+        peers = {label[k]: fn for k, fn in mi_fns.items()}
+    # Mitsuba in the same interleaved rounds: every row finds the caches as the others left
+    # them (a peer timed in a row of its own would run on its previous call's warm buffers).
+    times = best_times_s({**fns, **peers}, repeat=repeat, self_timed=set(peers))
+    rate = {k: n / v for k, v in times.items()}
+    tab = rate.get(label["tabphase"])
+    mhg = rate.get(label["hg"])
     uni = rate["numpy Generator.random (uniforms only)"]
     ratios = {
         "table_directions_vs_tabphase": None if tab is None
