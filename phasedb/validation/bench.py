@@ -715,6 +715,8 @@ def _bench_peers(quick: bool):
         else rate["ceiling: isotropic directions, float32 out"] / mhg,
         "isotropic_float32_ceiling_vs_tabphase": None if tab is None
         else rate["ceiling: isotropic directions, float32 out"] / tab,
+        "tableset_theta_ceiling_vs_tabphase": None if tab is None
+        else rate["table set theta, mixed (sample)"] / tab,
         "tableset_theta_vs_uniforms": rate["table set theta, mixed (sample)"] / uni,
         "tableset_directions_vs_tabphase": None if tab is None
         else rate["table set directions, mixed"] / tab,
