@@ -949,21 +949,24 @@ def _tableset_rows(wl, uniform, w0, step, nearest, mode, clamp, m, w, first, cou
 
 @njit(cache=True, error_model="numpy", nogil=True, boundscheck=False)
 def _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uniform, w0,
-                          step, nearest, mode, clamp, m, w, first, q, out, count, rows,
+                          step, nearest, mode, clamp, m, w, first, q, out, count, scratch,
                           weight):  # pragma: no cover - compiled
     """Angles of photons ``first .. first + count - 1`` at ``q[0 .. count - 1]`` into
-    ``out[0 .. count - 1]``; ``rows`` and ``weight`` are scratch of ``count`` entries.
+    ``out[0 .. count - 1]``; ``scratch`` (3, BLOCK) uint64 and ``weight`` (BLOCK) float64
+    are scratch.
 
     ``head`` (rows, 3), uint64, holds each table's offset in ``real``, its offset in
     ``index`` and its offset in ``cell_j`` / ``cell_q``; ``grid`` (rows,), float64, its
     cell count: the split cells of a guided table, or for a table on the uniform grid
-    ``j / T`` the T cells ``cell_j = j``, ``cell_q = inf`` (the read-out ``floor(q T)``) (:func:`phasedb.phase.packing.split_cells`): the
-    interval is ``cell_j + (q >= cell_q)``, then (only where a table could not be split
-    finely enough, ``exact`` False) a walk on the guided tables, never entered otherwise. Both rows'
-    look-ups are written out in one loop body: as calls, with their many arguments, they
-    cost more than the arithmetic. The arithmetic of :func:`table_theta_at`: the same
+    ``j / T`` the T cells ``cell_j = j``, ``cell_q = inf`` (the read-out ``floor(q T)``;
+    split cells: :func:`phasedb.phase.packing.split_cells`). The interval is
+    ``cell_j + (q >= cell_q)``, then (only where a table could not be split finely
+    enough, ``exact`` False) a walk on the guided tables, never entered otherwise. The
+    look-ups are written out in the loops: as calls, with their many arguments, they cost
+    more than the arithmetic. The arithmetic of :func:`table_theta_at`: the same
     interval, the same bits.
     """
+    rows, jb_of, first_row = scratch[0], scratch[1], scratch[2]
     ok = _tableset_rows(wl, uniform, w0, step, nearest, mode, clamp, m, w, first, count, rows,
                         weight)
     nxt = 1 if wl.size > 1 else 0
@@ -977,28 +980,40 @@ def _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, 
             t = weight[i]
             out[i] = ta * (1.0 - t) + tb * t  # exactly ta at t = 0, tb at t = 1
         return ok
-    # Unsigned indices throughout (see the table helpers above).
+    # Unsigned indices throughout (see the table helpers above). Three loops: the two rows'
+    # intervals (the first row's overwrites its row number, kept in first_row), the walk
+    # where a table could not be split, and the read-out; the first and last branch-free.
     one, two, three = _U1, _U2, _U3
     unxt = np.uint64(nxt)
+    ja_of = rows
     for i in range(count):
         x = q[i]
         a = np.uint64(rows[i])
         b = a + unxt
-        ra, ca = head[a, 0], head[a, 2]
-        rb, cb = head[b, 0], head[b, 2]
-        c = ca + np.uint64(x * grid[a])
-        ja = cell_j[c] + np.uint64(x >= cell_q[c])
-        c = cb + np.uint64(x * grid[b])
-        jb = cell_j[c] + np.uint64(x >= cell_q[c])
-        if not exact:  # guided tables only (index[io + 1] = G > 0) walk on
-            ga = index[head[a, 1] + one] != 0
-            gb = index[head[b, 1] + one] != 0
-            while ga and x >= real[ra + three * ja + _U4]:
+        c = head[a, 2] + np.uint64(x * grid[a])
+        ja_of[i] = cell_j[c] + np.uint64(x >= cell_q[c])
+        c = head[b, 2] + np.uint64(x * grid[b])
+        jb_of[i] = cell_j[c] + np.uint64(x >= cell_q[c])
+        first_row[i] = a
+    if not exact:  # guided tables only (index[io + 1] = G > 0) walk on
+        for i in range(count):
+            x = q[i]
+            a = np.uint64(first_row[i])
+            b = a + unxt
+            ra, rb = head[a, 0], head[b, 0]
+            ja, jb = np.uint64(ja_of[i]), np.uint64(jb_of[i])
+            while index[head[a, 1] + one] != 0 and x >= real[ra + three * ja + _U4]:
                 ja += one
-            while gb and x >= real[rb + three * jb + _U4]:
+            while index[head[b, 1] + one] != 0 and x >= real[rb + three * jb + _U4]:
                 jb += one
-        ka = ra + one + three * ja
-        kb = rb + one + three * jb
+            ja_of[i], jb_of[i] = ja, jb
+    for i in range(count):
+        x = q[i]
+        a = np.uint64(first_row[i])
+        b = a + unxt
+        ra, rb = head[a, 0], head[b, 0]
+        ka = ra + one + three * np.uint64(ja_of[i])
+        kb = rb + one + three * np.uint64(jb_of[i])
         ta = min(real[ka + one] + (x - real[ka]) * real[ka + two], real[ra])
         tb = min(real[kb + one] + (x - real[kb]) * real[kb + two], real[rb])
         t = weight[i]
@@ -1023,14 +1038,14 @@ def tableset_theta(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uni
     nc = (n + CHUNK - 1) // CHUNK
     valid = np.ones(nc, np.bool_)
     for c in prange(nc):
-        rows = np.empty(BLOCK, np.int64)
+        scratch = np.empty((3, BLOCK), np.uint64)
         weight = np.empty(BLOCK)
         a = c * CHUNK
         for b0 in range(a, min(n, a + CHUNK), BLOCK):
             cnt = min(BLOCK, n - b0)
             if not _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact,
                                          wl, uniform, w0, step, nearest, mode, clamp, m, w, b0,
-                                         q[b0:b0 + cnt], out[b0:b0 + cnt], cnt, rows, weight):
+                                         q[b0:b0 + cnt], out[b0:b0 + cnt], cnt, scratch, weight):
                 valid[c] = False
     return valid.all()
 
@@ -1045,7 +1060,7 @@ def tableset_sample(kind, real, head, grid, index, cell_j, cell_q, exact, wl, un
     valid = np.ones(nc, np.bool_)
     for c in prange(nc):
         u = np.empty((1, BLOCK))
-        rows = np.empty(BLOCK, np.int64)
+        scratch = np.empty((3, BLOCK), np.uint64)
         weight = np.empty(BLOCK)
         a = c * CHUNK
         for b0 in range(a, min(n, a + CHUNK), BLOCK):
@@ -1053,7 +1068,7 @@ def tableset_sample(kind, real, head, grid, index, cell_j, cell_q, exact, wl, un
             _fill_uniforms(key, b0, u, cnt, 1)
             if not _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact,
                                          wl, uniform, w0, step, nearest, mode, clamp, m, w, b0,
-                                         u[0], out[b0:b0 + cnt], cnt, rows, weight):
+                                         u[0], out[b0:b0 + cnt], cnt, scratch, weight):
                 valid[c] = False
     return valid.all()
 
@@ -1072,7 +1087,7 @@ def tableset_directions(kind, real, head, grid, index, cell_j, cell_q, exact, wl
         omc = np.empty(BLOCK)
         sn = np.empty(BLOCK)
         vec = np.empty((3, BLOCK))
-        rows = np.empty(BLOCK, np.int64)
+        scratch = np.empty((3, BLOCK), np.uint64)
         weight = np.empty(BLOCK)
         a = c * CHUNK
         for b0 in range(a, min(n, a + CHUNK), BLOCK):
@@ -1080,7 +1095,7 @@ def tableset_directions(kind, real, head, grid, index, cell_j, cell_q, exact, wl
             _fill_uniforms(key, b0, u, mm, 2)
             if not _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact,
                                          wl, uniform, w0, step, nearest, mode, clamp, m, w, b0,
-                                         u[0], sn, mm, rows, weight):
+                                         u[0], sn, mm, scratch, weight):
                 valid[c] = False
             for i in range(mm):
                 t, cc = half_angle_sin_cos(sn[i])
@@ -1105,7 +1120,7 @@ def tableset_directions32(kind, real, head, grid, index, cell_j, cell_q, exact, 
         omc = np.empty(BLOCK, np.float32)
         sn = np.empty(BLOCK, np.float32)
         vec = np.empty((4, BLOCK), np.float32)
-        rows = np.empty(BLOCK, np.int64)
+        scratch = np.empty((3, BLOCK), np.uint64)
         weight = np.empty(BLOCK)
         a = c * CHUNK
         for b0 in range(a, min(n, a + CHUNK), BLOCK):
@@ -1113,7 +1128,7 @@ def tableset_directions32(kind, real, head, grid, index, cell_j, cell_q, exact, 
             _fill_uniforms(key, b0, u, mm, 2)
             if not _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact,
                                          wl, uniform, w0, step, nearest, mode, clamp, m, w, b0,
-                                         u[0], theta, mm, rows, weight):
+                                         u[0], theta, mm, scratch, weight):
                 valid[c] = False
             for i in range(mm):
                 t, cc = half_angle_sin_cos32(theta[i])
