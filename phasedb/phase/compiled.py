@@ -80,8 +80,8 @@ def compiled_directions(core, packed, n: np.ndarray, batch: tuple, rng, dtype,
     rng : numpy.random.Generator
     dtype : float64 or float32
         float32: the core's single-precision pipeline (:func:`phasedb.phase.kernels.
-        directions_fused32`), each component within ``FLOAT32_DIRECTION_ERROR`` (12
-        float32 ulps of 1, 7.2e-7) of the float64 direction of the same uniforms;
+        directions_fused32`), each component within ``FLOAT32_DIRECTION_ERROR`` (16
+        float32 ulps of 1, 9.5e-7) of the float64 direction of the same uniforms;
         deviations from ``n`` below about 6e-8 rad are lost to float32 itself.
     out : ndarray, shape batch + (3,), optional
         A checked buffer (:func:`phasedb.geometry.direction_output`) of ``dtype`` to write.

@@ -451,7 +451,7 @@ class HenyeyGreenstein(DistributionMixin):
         rng : None, int or numpy.random.Generator
         dtype : {None, numpy.float64, numpy.float32}, optional
             float32: small calls round the float64 direction once; compiled calls run the
-            core's single-precision pipeline, each component within 7.2e-7 (12 float32
+            core's single-precision pipeline, each component within 9.5e-7 (16 float32
             ulps of 1, ``kernels.FLOAT32_DIRECTION_ERROR``) of the float64 direction of
             the same uniforms. None: ``out``'s dtype, else float64.
         out : ndarray, shape (batch) + (3,), optional

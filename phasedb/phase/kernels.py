@@ -628,9 +628,10 @@ def directions_fused(kind, real, index, incident, key, out):  # pragma: no cover
 # component ends within FLOAT32_DIRECTION_ERROR of the float64 direction of the same
 # uniforms (tests/test_kernels.py measures it over every kind and the hard cases).
 
-#: Bound on ``|d32 - d64|`` per component, absolute: ``12 * 2^-24`` (7.2e-7, twelve float32
-#: ulps of 1; measured up to 8.2 for two-term HG, 7.1 for HG, 5 for the tables).
-FLOAT32_DIRECTION_ERROR = 12.0 * 2.0 ** -24
+#: Bound on ``|d32 - d64|`` per component, absolute: ``16 * 2^-24`` (9.5e-7, sixteen float32
+#: ulps of 1). Measured: up to 10.7 for HG (g = -0.2, 4e6 samples; the quotients' roundings
+#: in 1 - cos theta, which reaches 2), 8.2 for two-term HG, 5 for the tables.
+FLOAT32_DIRECTION_ERROR = 16.0 * 2.0 ** -24
 
 _F0 = np.float32(0.0)
 _F1 = np.float32(1.0)
