@@ -346,6 +346,22 @@ def test_float32_pipeline_within_its_bound_of_float64(name):
     assert np.array_equal(b, c)
 
 
+def test_float32_pipeline_bound_holds_across_g():
+    """The HG quotients are the float32 pipeline's largest error: a sweep over g (both
+    signs, the deltas and needle lobes), oblique incidence."""
+    inc = np.array([[0.36, -0.48, 0.8]])
+    gs = np.concatenate([np.linspace(-0.99, 0.99, 41), [-1.0, 1.0, 1 - 1e-12, -(1 - 1e-12)]])
+    worst = 0.0
+    for g in gs:
+        p = K.pack_phase(HenyeyGreenstein(float(g)))
+        a, b = np.empty((20_000, 3)), np.empty((20_000, 3), dtype=np.float32)
+        K.directions_fused(p.kind, p.real, p.index, inc, np.uint64(21), a)
+        K.directions_fused32(p.kind, p.real, p.index, inc, np.uint64(21), b)
+        assert np.all(np.isfinite(b))
+        worst = max(worst, float(np.max(np.abs(b - a))))
+    assert worst <= K.FLOAT32_DIRECTION_ERROR
+
+
 def test_float32_needle_directions_keep_their_angle():
     """A needle lobe (g = 1 - 1e-12) through the float32 pipeline: the angle to the
     incident direction stays what float32 can hold (below about 1e-3 rad, as in float64)."""
