@@ -434,3 +434,33 @@ def test_large_clamped_calls_accept_wavelengths_beyond_the_range(built):
     assert np.all(np.isfinite(d))
     with pytest.raises(ParameterError, match="extrapolate must be"):
         built.directions([0.0, 0.0, 1.0], m, w, rng=4, extrapolate="bogus")
+
+
+def test_large_ppf_checks_q_in_the_core(built):
+    """Large ppf calls: NaN gives NaN, a q outside [0, 1] (or infinite) is refused with the
+    small calls' message wherever it sits, a broadcast scalar q works, and the angles are
+    the numpy path's bits."""
+    from phasedb.phase.compiled import COMPILED_MIN_SAMPLES, numpy_only
+
+    n = COMPILED_MIN_SAMPLES + 9
+    rng = np.random.default_rng(6)
+    q = rng.random(n)
+    q[[0, n // 3, n - 1]] = np.nan
+    m = rng.integers(0, built.n_materials, n)
+    w = rng.uniform(280.0, 436.0, n)
+    got = built.ppf(q, m, w)
+    assert np.all(np.isnan(got[[0, n // 3, n - 1]])) and np.isfinite(got).sum() == n - 3
+    with numpy_only():
+        np.testing.assert_array_equal(got, built.ppf(q, m, w))
+        ref = built.ppf(0.25, m, w)
+    np.testing.assert_array_equal(built.ppf(0.25, m, w), ref)
+    for bad in (1.5, -0.1, np.inf, -np.inf):
+        for k in (0, n // 2, n - 1):
+            qb = q.copy()
+            qb[k] = bad
+            with pytest.raises(ParameterError, match=r"\[0, 1\]"):
+                built.ppf(qb, m, w)
+    wb = w.copy()
+    wb[n // 2] = np.nan
+    with pytest.raises(WavelengthError, match="finite"):
+        built.ppf(q, m, wb)

@@ -1033,7 +1033,9 @@ def tableset_theta(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uni
 
     ``head``, ``grid``, ``index``, ``cell_j``, ``cell_q``, ``exact``: the packed tables and
     their split cells (:func:`_tableset_theta_block`); ``clamp``: wavelengths outside the
-    built range are valid (read at the end tables).
+    built range are valid (read at the end tables). A NaN in ``q`` gives NaN; any other
+    ``q`` outside [0, 1] makes the call invalid (read as 0, so nothing is read out of
+    bounds).
     """
     n = q.size
     nc = (n + CHUNK - 1) // CHUNK
@@ -1041,13 +1043,24 @@ def tableset_theta(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uni
     for c in prange(nc):
         scratch = np.empty((3, BLOCK), np.uint64)
         weight = np.empty(BLOCK)
+        qs = np.empty(BLOCK)
         a = c * CHUNK
         for b0 in range(a, min(n, a + CHUNK), BLOCK):
             cnt = min(BLOCK, n - b0)
-            if not _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact,
-                                         wl, uniform, w0, step, nearest, mode, clamp, m, w, b0,
-                                         q[b0:b0 + cnt], out[b0:b0 + cnt], cnt, scratch, weight):
+            bad = 0
+            for i in range(cnt):
+                x = q[b0 + i]
+                inside = (x >= 0.0) & (x <= 1.0)
+                bad += not (inside | (x != x))
+                qs[i] = x if inside else 0.0
+            if bad or not _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q,
+                                                exact, wl, uniform, w0, step, nearest, mode,
+                                                clamp, m, w, b0, qs, out[b0:b0 + cnt], cnt,
+                                                scratch, weight):
                 valid[c] = False
+            for i in range(cnt):
+                if q[b0 + i] != q[b0 + i]:
+                    out[b0 + i] = np.nan
     return valid.all()
 
 

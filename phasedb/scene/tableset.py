@@ -513,8 +513,22 @@ class TableSet:
         ndarray of float64, the broadcast shape
         """
         q = numeric_array(q, "q").astype(np.float64, copy=False)
+        shape, m, w = self._broadcast(q, material, wavelength_nm, extrapolate, checked=False)
+        n = int(np.prod(shape))
+        core = compiled_core() if n >= COMPILED_MIN_SAMPLES and self.kind != "mu" else None
+        if core is not None:
+            # One pass: the core checks q, materials and wavelengths as it reads them.
+            qf = np.ascontiguousarray(np.broadcast_to(q, shape), dtype=np.float64).ravel()
+            mf, wf = self._compiled_inputs(m, w, between, extrapolate)
+            out = np.empty(n)
+            if not core.tableset_theta(*self._compiled_args(between, extrapolate), mf, wf, qf,
+                                       out):
+                check_probabilities(qf)
+                self._refuse_photons(mf, wf, extrapolate)
+            return out.reshape(shape)
         check_probabilities(q)
-        shape, m, w = self._broadcast(q, material, wavelength_nm, extrapolate)
+        if m.size and (m.min() < 0 or m.max() >= self.n_materials):
+            self._refuse_material(m)
         qb = np.broadcast_to(q, shape)
         nan = np.isnan(qb)
         out = self._evaluate(np.where(nan, 0.0, qb), m, w, extrapolate, between).reshape(shape)
