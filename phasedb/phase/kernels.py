@@ -558,6 +558,28 @@ def _polar_block(kind, real, index, u, m, omc, sn):  # pragma: no cover - compil
             sn[i] = 2.0 * math.sqrt(q * (1.0 - q))
 
 
+@njit(cache=True, error_model="numpy", nogil=True, boundscheck=False, _nrt=False)
+def _load_rows(rows, start, m, vx, vy, vz):  # pragma: no cover - compiled
+    """Rows ``start .. start + m - 1`` of the (n, 3) array ``rows`` into the component
+    buffers (converted to their dtype). Unsigned indices: no negative-index wrap-around
+    checks."""
+    for i in range(m):
+        k = np.uint64(start + i)
+        vx[i], vy[i], vz[i] = rows[k, 0], rows[k, 1], rows[k, 2]
+
+
+@njit(cache=True, error_model="numpy", nogil=True, boundscheck=False, _nrt=False)
+def _store_rows(vx, vy, vz, start, m, out):  # pragma: no cover - compiled
+    """The component buffers into rows ``start .. start + m - 1`` of the (n, 3) ``out``,
+    through its flat view: LLVM then vectorises the stride-3 stores (three times faster)."""
+    flat = out.reshape(out.size)
+    for i in range(m):
+        k = np.uint64(3 * (start + i))
+        flat[k] = vx[i]
+        flat[k + _U1] = vy[i]
+        flat[k + _U2] = vz[i]
+
+
 @njit(cache=True, error_model="numpy", nogil=True, boundscheck=False)
 def _direction_block(incident, start, u, m, omc, sn, vec, out):  # pragma: no cover
     """Azimuths from ``u[1]`` and the rotation of ``m`` samples into ``out[start:start+m]``.
@@ -573,19 +595,11 @@ def _direction_block(incident, start, u, m, omc, sn, vec, out):  # pragma: no co
             cp, sp = azimuth_cos_sin(xp[i])
             vx[i], vy[i], vz[i] = rotate_cs(ux, uy, uz, omc[i], sn[i], cp, sp)
     else:
-        for i in range(m):
-            k = np.uint64(start + i)  # unsigned: no negative-index wrap-around checks
-            vx[i], vy[i], vz[i] = incident[k, 0], incident[k, 1], incident[k, 2]
+        _load_rows(incident, start, m, vx, vy, vz)
         for i in range(m):
             cp, sp = azimuth_cos_sin(xp[i])
             vx[i], vy[i], vz[i] = rotate_cs(vx[i], vy[i], vz[i], omc[i], sn[i], cp, sp)
-    # Through the flat view, LLVM vectorises the stride-3 stores (three times faster).
-    flat = out.reshape(out.size)
-    for i in range(m):
-        k = np.uint64(3 * (start + i))
-        flat[k] = vx[i]
-        flat[k + _U1] = vy[i]
-        flat[k + _U2] = vz[i]
+    _store_rows(vx, vy, vz, start, m, out)
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
@@ -629,8 +643,10 @@ def directions_fused(kind, real, index, incident, key, out):  # pragma: no cover
 # uniforms (tests/test_kernels.py measures it over every kind and the hard cases).
 
 #: Bound on ``|d32 - d64|`` per component, absolute: ``16 * 2^-24`` (9.5e-7, sixteen float32
-#: ulps of 1). Measured: up to 10.7 for HG (g = -0.2, 4e6 samples; the quotients' roundings
-#: in 1 - cos theta, which reaches 2), 8.2 for two-term HG, 5 for the tables.
+#: ulps of 1), for every compiled float32 direction (``dtype=np.float32`` calls of at least
+#: COMPILED_MIN_SAMPLES; smaller calls round the float64 direction once). Measured: up to
+#: 10.7 for HG (g = -0.2, 4e6 samples; the quotients' roundings in 1 - cos theta, which
+#: reaches 2), 8.2 for two-term HG, 5 for the tables.
 FLOAT32_DIRECTION_ERROR = 16.0 * 2.0 ** -24
 
 _F0 = np.float32(0.0)
@@ -780,21 +796,11 @@ def _direction_block32(incident, start, u, m, omc, sn, vec, out):  # pragma: no 
             cp, sp = azimuth_cos_sin32(xf[i])
             vx[i], vy[i], vz[i] = rotate_cs32(ux, uy, uz, omc[i], sn[i], cp, sp)
     else:
-        for i in range(m):
-            k = np.uint64(start + i)
-            vx[i] = np.float32(incident[k, 0])
-            vy[i] = np.float32(incident[k, 1])
-            vz[i] = np.float32(incident[k, 2])
+        _load_rows(incident, start, m, vx, vy, vz)  # rounded to float32 as they are stored
         for i in range(m):
             cp, sp = azimuth_cos_sin32(xf[i])
             vx[i], vy[i], vz[i] = rotate_cs32(vx[i], vy[i], vz[i], omc[i], sn[i], cp, sp)
-    # Through the flat view, LLVM vectorises the stride-3 stores (three times faster).
-    flat = out.reshape(out.size)
-    for i in range(m):
-        k = np.uint64(3 * (start + i))
-        flat[k] = vx[i]
-        flat[k + _U1] = vy[i]
-        flat[k + _U2] = vz[i]
+    _store_rows(vx, vy, vz, start, m, out)
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
