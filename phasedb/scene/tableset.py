@@ -56,7 +56,7 @@ from ..measured.profile import Profile
 from ..measured.store import atomic_write
 from ..numerics import as_rng, check_probabilities, check_size, numeric_array
 from ..phase.compiled import COMPILED_MIN_SAMPLES, compiled_core, compiled_if_ready
-from ..phase.packing import split_cells, stream_key
+from ..phase.packing import KIND_TABLE_THETA, split_cells, stream_key
 from ..phase.table import TABLE_METHODS, LookupTable, breakpoint_grid
 from ..spectral.interpolate import bracket
 from .accuracy import table_bin_error_pct, table_model_for
@@ -194,13 +194,14 @@ class TableSet:
         self._real = np.concatenate(reals)
         self._index = np.concatenate(indices)
         self._ro, self._io = ro, io
-        # The compiled core's row header: offsets in real and index, intervals, and the
-        # split cells of the guided tables (phasedb.phase.packing.split_cells).
+        # The compiled core's row header: offsets in real and index, and the cells the
+        # theta tables are read through (phasedb.phase.packing.split_cells); the other kinds
+        # are read by the per-row helper and need none.
         cells_j, cells_q = [], []
         n_cells, cell_at = np.zeros(M * W, np.int64), np.zeros(M * W, np.int64)
         self._cells_exact = True
         pos_c = 0
-        for r in range(M * W):
+        for r in range(M * W if self._kind_code == KIND_TABLE_THETA else 0):
             T = int(self._index[io[r]])
             if self._index[io[r] + 1] == 0:  # the uniform grid: cell j is interval j
                 cj, cq = np.arange(T + 1, dtype=np.int64), np.full(T + 1, np.inf)
@@ -235,17 +236,18 @@ class TableSet:
 
     def material_index(self, material) -> np.ndarray:
         """Material indices (int array) from indices or names (str or array of str)."""
-        a = self._material_codes(material)
-        if a.size and (a.min() < 0 or a.max() >= self.n_materials):
-            self._refuse_material(a)
-        return a
+        return self._check_materials(self._material_codes(material))
 
-    def _refuse_material(self, a):
-        bad = a[(a < 0) | (a >= self.n_materials)].ravel()[0]
-        raise ParameterError(
-            f"material index {bad} is out of range; this table set has materials "
-            f"0..{self.n_materials - 1} ({', '.join(self.materials)})"
-        )
+    def _check_materials(self, a: np.ndarray) -> np.ndarray:
+        """``a`` if every index names a material of this set, else the error naming the
+        first that does not."""
+        if a.size and (a.min() < 0 or a.max() >= self.n_materials):
+            bad = a[(a < 0) | (a >= self.n_materials)].ravel()[0]
+            raise ParameterError(
+                f"material index {bad} is out of range; this table set has materials "
+                f"0..{self.n_materials - 1} ({', '.join(self.materials)})"
+            )
+        return a
 
     def _material_codes(self, material) -> np.ndarray:
         """:meth:`material_index` without the range check (the compiled paths check the
@@ -314,22 +316,16 @@ class TableSet:
         return int(self.nodes.nbytes)
 
     # -- sampling --------------------------------------------------------------------------
-    def _check_range(self, w, extrapolate, bounds=None):
-        """Refuse non-finite wavelengths, and those outside the built range unless clamped
-        (``bounds``: their ``(min, max, any not finite)`` if already known)."""
+    def _check_range(self, w, extrapolate):
+        """Refuse non-finite wavelengths, and those outside the built range unless clamped."""
         if w.size == 0:
             return
-        if bounds is None:
-            wmin, wmax = float(np.min(w)), float(np.max(w))
-            bad = not (math.isfinite(wmin) and math.isfinite(wmax))
-        else:
-            wmin, wmax, bad = bounds
-        if bad:
+        wmin, wmax = float(np.min(w)), float(np.max(w))
+        if not (math.isfinite(wmin) and math.isfinite(wmax)):
             raise WavelengthError("photon wavelengths must be finite numbers (nm)")
         lo, hi = self.wavelengths_nm[0], self.wavelengths_nm[-1]
         if wmin < lo - 1e-9 or wmax > hi + 1e-9:
-            if extrapolate not in (None, "clamp"):
-                raise ParameterError(f"extrapolate must be None or 'clamp', got {extrapolate!r}")
+            self._check_extrapolate(extrapolate)
             if extrapolate is None:
                 bad = wmin if wmin < lo - 1e-9 else wmax
                 raise WavelengthError(
@@ -411,16 +407,20 @@ class TableSet:
         """Contiguous material codes and wavelengths for the compiled core, which checks
         them as it reads them (:func:`phasedb.phase.kernels._tableset_rows`)."""
         self._check_between(between)
-        if extrapolate is not None and extrapolate != "clamp":
-            raise ParameterError(f"extrapolate must be None or 'clamp', got {extrapolate!r}")
+        self._check_extrapolate(extrapolate)
         return (np.ascontiguousarray(m, dtype=np.intp).ravel(),
                 np.ascontiguousarray(w, dtype=np.float64).ravel())
 
     def _refuse_photons(self, m, w, extrapolate):
         """The compiled core found an invalid photon: raise the numpy checks' error."""
-        self.material_index(m)
+        self._check_materials(m)
         self._check_range(w, extrapolate)
         raise RuntimeError("the compiled core refused photons that the numpy checks accept")
+
+    @staticmethod
+    def _check_extrapolate(extrapolate):
+        if extrapolate is not None and extrapolate != "clamp":
+            raise ParameterError(f"extrapolate must be None or 'clamp', got {extrapolate!r}")
 
     @staticmethod
     def _check_between(between):
@@ -446,13 +446,9 @@ class TableSet:
         self._check_range(w, extrapolate)
         self._check_between(between)
         out = np.empty(q.size)
-        theta = None
-        if self.kind != "mu":
-            if q.size >= COMPILED_MIN_SAMPLES:
-                core = compiled_core()
-                theta = None if core is None else core.tableset_theta
-            else:  # small calls: only if an earlier call compiled it
-                theta = compiled_if_ready("tableset_theta")
+        # Large calls went to the core in ppf() and sample(); a small one uses it only if
+        # an earlier call compiled it (the same bits as the numpy path below).
+        theta = compiled_if_ready("tableset_theta") if self.kind != "mu" else None
         if theta is not None:
             if not theta(*self._compiled_args(between, extrapolate), m, w, q, out):
                 self._refuse_photons(m, w, extrapolate)
@@ -476,9 +472,9 @@ class TableSet:
 
     def _broadcast(self, q, material, wavelength_nm, extrapolate=None, checked=True):
         """Broadcast shape, material codes and wavelengths; ``checked=False`` leaves the
-        material range to :meth:`_compiled_inputs`."""
-        if extrapolate is not None and extrapolate != "clamp":  # checked in range too
-            raise ParameterError(f"extrapolate must be None or 'clamp', got {extrapolate!r}")
+        material range to the caller (the compiled core checks it as it reads the photons,
+        the numpy paths call :meth:`_check_materials`)."""
+        self._check_extrapolate(extrapolate)
         m = self.material_index(material) if checked else self._material_codes(material)
         w = numeric_array(wavelength_nm, "wavelength_nm").astype(np.float64, copy=False)
         shapes = (m.shape, w.shape) if q is None else (np.shape(q), m.shape, w.shape)
@@ -527,8 +523,7 @@ class TableSet:
                 self._refuse_photons(mf, wf, extrapolate)
             return out.reshape(shape)
         check_probabilities(q)
-        if m.size and (m.min() < 0 or m.max() >= self.n_materials):
-            self._refuse_material(m)
+        self._check_materials(m)
         qb = np.broadcast_to(q, shape)
         nan = np.isnan(qb)
         out = self._evaluate(np.where(nan, 0.0, qb), m, w, extrapolate, between).reshape(shape)
@@ -561,8 +556,7 @@ class TableSet:
                                         stream_key(as_rng(rng)), out):
                 self._refuse_photons(mf, wf, extrapolate)
             return out.reshape(shape)
-        if m.size and (m.min() < 0 or m.max() >= self.n_materials):
-            self._refuse_material(m)
+        self._check_materials(m)
         q = as_rng(rng).random(shape)
         return self._evaluate(q, m, w, extrapolate, between).reshape(shape)
 
@@ -585,13 +579,11 @@ class TableSet:
         extrapolate, between
             As for :meth:`ppf`.
         dtype : {None, numpy.float64, numpy.float32}, optional
-            float32: small calls round the float64 direction once; compiled calls run the
-            core's single-precision pipeline, each component within 9.5e-7 (16 float32
-            ulps of 1, ``kernels.FLOAT32_DIRECTION_ERROR``) of the float64 direction of
-            the same uniforms. None: ``out``'s dtype, else float64.
+            None: ``out``'s dtype, else float64. float32's precision:
+            :data:`phasedb.phase.kernels.FLOAT32_DIRECTION_ERROR`.
         out : ndarray, shape (broadcast shape) + (3,), optional
-            A C-contiguous float64 or float32 buffer to write the directions into (reused
-            from call to call, it saves the allocation); it is returned.
+            A buffer reused from call to call, written and returned
+            (:func:`phasedb.geometry.direction_output` says what it must be).
 
         Returns
         -------
