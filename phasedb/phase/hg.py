@@ -450,13 +450,11 @@ class HenyeyGreenstein(DistributionMixin):
             one direction per incident direction.
         rng : None, int or numpy.random.Generator
         dtype : {None, numpy.float64, numpy.float32}, optional
-            float32: small calls round the float64 direction once; compiled calls run the
-            core's single-precision pipeline, each component within 9.5e-7 (16 float32
-            ulps of 1, ``kernels.FLOAT32_DIRECTION_ERROR``) of the float64 direction of
-            the same uniforms. None: ``out``'s dtype, else float64.
+            None: ``out``'s dtype, else float64. float32's precision:
+            :data:`phasedb.phase.kernels.FLOAT32_DIRECTION_ERROR`.
         out : ndarray, shape (batch) + (3,), optional
-            A C-contiguous float64 or float32 buffer to write the directions into (reused
-            from call to call, it saves the allocation); it is returned.
+            A buffer reused from call to call, written and returned
+            (:func:`phasedb.geometry.direction_output` says what it must be).
 
         Returns
         -------
