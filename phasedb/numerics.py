@@ -125,7 +125,7 @@ def check_probabilities(q: np.ndarray) -> None:
     bad = (q < 0) | (q > 1)
     if np.any(bad):
         raise ParameterError(
-            f"probabilities q must lie in [0, 1], got {q[bad].ravel()[0]!r}; "
+            f"probabilities q must lie in [0, 1], got {float(q[bad].ravel()[0])!r}; "
             "draw them with rng.random() (which returns values in [0, 1))"
         )
 
