@@ -525,10 +525,27 @@ def test_cli_fit_family_errors_are_one_line(capsys, argv, fragment):
 
 # -- properties ---------------------------------------------------------------------------------
 
-from hypothesis import given, settings, strategies as st  # noqa: E402
+from hypothesis import example, given, settings, strategies as st  # noqa: E402
+
+
+@pytest.mark.parametrize("alpha, g", [(0.0, 5e-324), (1.0, -5e-324), (0.5, 1e-300),
+                                      (-0.4, 2.0 ** -61), (3.0, 1e-200)])
+def test_gegenbauer_with_a_vanishing_g_is_the_uniform_sphere(alpha, g):
+    """A subnormal or tiny g made the general forms divide subnormal numbers: ppf(0.875)
+    was pi. Below 2^-60 the kernel is the uniform sphere to double precision."""
+    d = Gegenbauer(alpha, g)
+    q = np.array([0.0, 1e-300, 0.125, 0.5, 0.875, np.nextafter(1.0, 0.0), 1.0])
+    expected = 2.0 * np.arctan2(np.sqrt(q), np.sqrt(1.0 - q))  # 1 - q is exact here
+    np.testing.assert_allclose(d.ppf(q), expected, rtol=4 * EPS, atol=0)
+    np.testing.assert_allclose(d.cdf(expected), q, rtol=4 * EPS, atol=0)
+    np.testing.assert_allclose(d.pdf(expected), 1.0 / (4.0 * np.pi), rtol=4 * EPS)
+    omc, sn = d._scatter_step(q)
+    np.testing.assert_allclose(omc, 2.0 * q, rtol=4 * EPS, atol=0)
+    assert d.packed().real[1] == 0.0
 
 
 @settings(max_examples=60, deadline=None)
+@example(alpha=0.0, g=5e-324, q=[0.875])
 @given(alpha=st.floats(-0.49, 4.0), g=st.floats(-0.99, 0.999),
        q=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=20))
 def test_gegenbauer_cdf_inverts_ppf_for_any_parameters(alpha, g, q):

@@ -64,6 +64,10 @@ __all__ = ["Gegenbauer"]
 MAX_EXPONENT = 700.0
 _SMALL = 1e-200
 _NEGLIGIBLE = 1e-150
+#: Below this ``|g|`` and ``|alpha L_1|`` the kernel departs from the uniform sphere by less
+#: than 2^-60 relative (about ``(2 alpha + 1) g``), so the uniform forms are exact in double
+#: precision; the general forms would divide subnormal quantities there and lose every digit.
+_UNIFORM_BELOW = 2.0 ** -60
 #: Below this ``|g|`` the closed-form mean cosine cancels; quadrature is used instead.
 _G1_CLOSED_MIN = 0.05
 
@@ -138,6 +142,7 @@ class Gegenbauer(DistributionMixin):
         self._x1 = math.exp(-x)    # 1 + E_1
         self._x2 = math.exp(x)     # 1 + E_2
         self._n = (a / -self._e1) if not self._a0 else (1.0 / self._l1 if gg != 0.0 else 0.0)
+        self._uniform = abs(gg) < _UNIFORM_BELOW and abs(x) < _UNIFORM_BELOW
 
     @property
     def parameters(self) -> dict:
@@ -193,7 +198,7 @@ class Gegenbauer(DistributionMixin):
         """
         theta, dtype = as_float(theta, "theta")
         th = np.clip(theta, 0.0, np.pi)
-        if self.g == 0.0:
+        if self._uniform:
             out = np.full(theta.shape, 1.0 / (4.0 * math.pi))
         else:
             with np.errstate(invalid="ignore"):
@@ -212,7 +217,7 @@ class Gegenbauer(DistributionMixin):
         with np.errstate(invalid="ignore"):
             half = 0.5 * th
             t, c = np.sin(half), np.cos(half)
-            out = t * t if self.g == 0.0 else self._cdf_half(t, c)
+            out = t * t if self._uniform else self._cdf_half(t, c)
         out = np.where(theta >= np.pi, 1.0, np.clip(out, 0.0, 1.0))
         return as_result(np.where(np.isnan(theta), np.nan, out), dtype)
 
@@ -221,7 +226,7 @@ class Gegenbauer(DistributionMixin):
         ``t^2 + c^2 = 1`` up to rounding)."""
         g, a = self.g, self.alpha
         r = 1.0 - q
-        if g == 0.0:
+        if self._uniform:
             return np.sqrt(q), np.sqrt(r)
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             if self._a0:
@@ -326,7 +331,9 @@ class Gegenbauer(DistributionMixin):
         """The compiled core's form: ``real = [alpha, g, L_1, E_1, E_2, e^(-alpha L_1),
         e^(alpha L_1)]`` (alpha as 0 where ``alpha L_1`` is negligible, as in :meth:`ppf`)."""
         a = 0.0 if self._a0 else self.alpha
-        real = np.array([a, self.g, self._l1, self._e1, self._e2, self._x1, self._x2])
+        # g as 0 where the kernel is uniform to double precision: the core's uniform branch
+        g = 0.0 if self._uniform else self.g
+        real = np.array([a, g, self._l1, self._e1, self._e2, self._x1, self._x2])
         return PackedPhase(KIND_GK, real, np.zeros(0, np.int64))
 
     def _directions_numpy(self, n, batch, gen):
