@@ -232,6 +232,10 @@ def _storage_line(t: dict) -> str:
     text = f"store {t['store']}, {t['components']} components"
     if t.get("model_storage") and t["store"] == "model":
         text += f" in {t['model_storage']['precision']}"
+        scores = t["model_storage"].get("scores")
+        if isinstance(scores, dict) and scores.get("kind") == "cubic B-spline":
+            text += (f" (scores as a cubic B-spline, {scores['coefficients']} coefficients "
+                     f"per component for {t['profiles']} wavelengths)")
     text += f", {t['bytes_stored']} of {t['bytes_raw']} raw bytes"
     if t["compression_ratio"] is not None:
         text += f" (ratio {t['compression_ratio']:.3g})"

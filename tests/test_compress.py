@@ -173,7 +173,7 @@ def test_cli_build_compressed_from_mie_and_option_errors(tmp_path, capsys):
     assert code == 0
     info = json.loads(capsys.readouterr().out)
     t = info["tissues"]["intralipid"]
-    assert t["store"] == "model" and info["layout_version"] == LAYOUT_VERSION == 3
+    assert t["store"] == "model" and info["layout_version"] == LAYOUT_VERSION == 4
     assert t["wavelengths_nm"][0] == 400 and t["wavelengths_nm"][-1] == 1000 and t["bins"] == 18
     for argv, needle in (
         (["--model-tolerance-pp", "0"], "--model-tolerance-pp must be"),

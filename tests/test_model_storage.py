@@ -1,5 +1,5 @@
-"""Layout 3: model-only databases in the precision their tolerance needs, and the files of
-earlier layouts still read.
+"""Layouts 3 and 4: model-only databases in the precision their tolerance needs, and the
+files of earlier layouts still read (the scores' spline of layout 4: test_score_spline.py).
 
 A model-only tissue keeps its model's components, mean and scores in float32 when the model
 made of the rounded numbers still reconstructs every stored profile within the tolerance
@@ -30,19 +30,22 @@ GOLDEN = Path(__file__).parent / "data" / "golden"
 
 
 # -- earlier layouts ----------------------------------------------------------------------
-@pytest.mark.parametrize("name", ["layout1.h5", "layout2.h5", "layout2-model.h5"])
+@pytest.mark.parametrize("name", ["layout1.h5", "layout2.h5", "layout2-model.h5",
+                                  "layout3-model.h5"])
 def test_files_of_earlier_layouts_read_with_the_profiles_their_version_returned(name):
     expected = json.loads((GOLDEN / "expected.json").read_text())[name]
     db = PhaseDB.open(GOLDEN / name)
     assert db.layout_version == expected["layout_version"] in READ_VERSIONS
-    assert db.layout_version < LAYOUT_VERSION == 3
+    assert db.layout_version < LAYOUT_VERSION == 4
     for tissue, rows in expected["profiles"].items():
         model = db.spectral_model(tissue)
         for wl, (cumulative, source) in rows.items():
             p = db.profile(tissue, float(wl))
             assert p.source == source
-            if source != "interpolated":  # measured, or a model-only file's stored profile
-                assert p.cumulative.tolist() == cumulative  # the same numbers, exactly
+            if source != "interpolated" or db.layout_version >= 3:
+                # measured, a model-only file's stored profile, or a profile interpolated by
+                # today's rule: the same numbers, exactly
+                assert p.cumulative.tolist() == cumulative
                 continue
             # These full-rank models (every component kept) are now predicted by
             # interpolating the representation itself, not its rotated scores (the two
@@ -58,6 +61,9 @@ def test_files_of_earlier_layouts_read_with_the_profiles_their_version_returned(
             assert np.array_equal(p.cumulative, model.predict(float(wl))[0])
     if name == "layout2-model.h5":
         assert db.compression("alpha")["model_storage"]["precision"] == "float64"
+    if name == "layout3-model.h5":  # float32 arrays; its record predates the scores' spline
+        storage = db.compression("alpha")["model_storage"]
+        assert storage["precision"] == "float32" and "scores" not in storage
 
 
 # -- layout 3 -------------------------------------------------------------------------------
@@ -83,13 +89,13 @@ def test_model_only_arrays_are_float32_when_the_rounded_model_meets_the_toleranc
     with h5py.File(model.path, "r") as f:
         assert f.attrs["layout_version"] == LAYOUT_VERSION
         g = f["tissues/synthetic/models/spectral"]
-        for key in ("components", "mean", "scores", "profile_error_pct", "training_rms_pct",
-                    "loo_rms_pct"):
+        for key in ("components", "mean", "scores_spline", "profile_error_pct",
+                    "training_rms_pct", "loo_rms_pct"):
             assert g[key].dtype == np.float32, key
-        assert g["scores"].compression == "gzip"
+        assert g["components"].compression == "gzip"
     storage = model.compression("synthetic")["model_storage"]
     assert storage["precision"] == "float32" and storage["tol_pct"] == 0.05
-    assert storage["arrays"] == ["components", "mean", "scores"]
+    assert storage["arrays"] == ["components", "mean", "scores_spline"]  # smooth: a spline
     got, want = _stored_and_raw(raw, model)
     actual = 100 * np.max(np.abs(np.stack([p.cumulative for p in got]) - want), axis=1)
     recorded = np.array([p.reconstruction_error_pct for p in got])
@@ -115,6 +121,7 @@ def test_a_tolerance_float32_cannot_meet_keeps_float64(dense):
     tight = PhaseDB.build([csv], out=tmp / "tight.h5", store="model", tolerance_pct=1e-9)
     storage = tight.compression("synthetic")["model_storage"]
     assert storage["precision"] == "float64"
+    assert storage["scores"]["kind"] == "array" and "spline" in storage["scores"]
     with h5py.File(tight.path, "r") as f:
         g = f["tissues/synthetic/models/spectral"]
         assert g["components"].dtype == np.float64 and g["scores"].dtype == np.float64
@@ -127,7 +134,7 @@ def test_info_json_says_what_was_chosen(dense, capsys):
     assert main(["info", "--db", str(model.path), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     t = info["tissues"]["synthetic"]
-    assert info["layout_version"] == 3
+    assert info["layout_version"] == 4
     assert t["model_storage"]["precision"] == "float32"
     assert t["model_storage"]["errors"] == "float32, rounded up"
 
@@ -137,7 +144,7 @@ def test_a_damaged_compressed_array_is_refused_in_one_line(dense, tmp_path):
     broken = tmp_path / "broken.h5"
     broken.write_bytes(model.path.read_bytes())
     with h5py.File(broken, "r") as f:
-        ds = f["tissues/synthetic/models/spectral/scores"]
+        ds = f["tissues/synthetic/models/spectral/components"]
         offset = ds.id.get_offset() if ds.chunks is None else ds.id.get_chunk_info(0).byte_offset
     data = bytearray(broken.read_bytes())
     for k in range(8):  # deflate's stream garbled
@@ -149,7 +156,7 @@ def test_a_damaged_compressed_array_is_refused_in_one_line(dense, tmp_path):
     assert "\n" not in str(exc.value)
 
 
-def test_any_flip_of_a_layout_3_file_is_refused(dense, tmp_path):
+def test_any_flip_of_a_layout_4_file_is_refused(dense, tmp_path):
     _, model, _, _ = dense
     data = model.path.read_bytes()
     rng = np.random.default_rng(3)

@@ -1,7 +1,7 @@
 """The HDF5 layout of a phasedb database: atomic writes, verified reads.
 
-Layout (``LAYOUT_VERSION`` 2; version 1 files, the same without model-only tissues, are
-read as well), inside the checksum user block of :mod:`phasedb.measured.sealed` (files
+Layout (``LAYOUT_VERSION`` 4; files of versions 1-3 are read as well: see the history at
+:data:`LAYOUT_VERSION`), inside the checksum user block of :mod:`phasedb.measured.sealed` (files
 written before phasedb sealed its files are refused with the command that rebuilds them)::
 
     /                       attrs: format="phasedb", layout_version, created_by,
@@ -18,6 +18,9 @@ written before phasedb sealed its files are refused with the command that rebuil
 A tissue stored as a model only (``phasedb build --store model``; layout version 2) has the
 attribute ``store="model"`` and no ``cumulative`` dataset: its profiles are reconstructed
 from ``models/`` (which must exist). Readers of layout 1 refuse such a file by its version.
+Since layout 4, such a model may keep its scores as a cubic B-spline across wavelength
+(a ``scores_spline`` group in place of the ``scores`` dataset: :mod:`.score_spline`), decoded
+once when the file is read and checked against the digest of the scores the writer checked.
 
 Writes go to a temporary file in the target's folder, are read back and verified, then
 renamed over the target (``os.replace``, atomic on POSIX and Windows): a failed or
@@ -46,6 +49,7 @@ import numpy as np
 from ..errors import DatabaseError, OutputError
 from .inputs import path_argument
 from .loader import TISSUE_NAME_PATTERN
+from . import score_spline
 from .sealed import USERBLOCK_BYTES, check_hard_links, check_version, memory_budget, open_sealed, read_array, seal
 
 __all__ = [
@@ -59,16 +63,21 @@ __all__ = [
     "read_database",
     "write_state",
     "read_state",
+    "state_bytes",
 ]
 
 #: Version of the layout this code writes and the newest it reads: 2 adds model-only
 #: tissues (a reader of layout 1 would take them for damaged files); 3 stores a model-only
 #: tissue's model in the precision its tolerance needs (float32 arrays, see
 #: :meth:`phasedb.spectral.pca.SpectralPCA.storage_state`), compresses the grids and model
-#: arrays losslessly and writes HDF5's compact (1.10) object headers.
-LAYOUT_VERSION = 3
+#: arrays losslessly and writes HDF5's compact (1.10) object headers; 4 lets a model-only
+#: tissue's model keep its scores as a cubic B-spline across wavelength (``scores_spline``,
+#: :mod:`.score_spline`), which a reader of layout 3 would not find its scores in.
+LAYOUT_VERSION = 4
 #: Every layout version this code reads (exactly these integers).
-READ_VERSIONS = frozenset({1, 2, 3})
+READ_VERSIONS = frozenset({1, 2, 3, 4})
+#: The first layout version whose models may store their scores as a spline.
+SPLINE_LAYOUT = 4
 #: HDF5 format bounds of the files written: 1.10's compact groups and object headers (the
 #: earliest format spends about 1.5 kB more per group and a compressed dataset's chunk
 #: index costs more than it saves).
@@ -260,6 +269,108 @@ def read_state(group, max_bytes: int | None = None) -> dict:
     return state
 
 
+# -- a model's scores stored as a spline ----------------------------------------------------
+#: The entry of a model's state holding its scores as a spline (:mod:`.score_spline`).
+SPLINE_KEY = "scores_spline"
+
+
+def _write_model(group, state: dict) -> None:
+    """A model's state (:func:`write_state`, compact). A spline block of its scores is one
+    dataset, the coefficients, with the knots, kind, degree and digest as its attributes
+    (a group and a dataset more would cost as much as the coefficients); the scores it
+    decodes to are not stored again."""
+    if SPLINE_KEY not in state:
+        write_state(group, state, compact=True)
+        return
+    write_state(group, {k: v for k, v in state.items() if k not in ("scores", SPLINE_KEY)},
+                compact=True)
+    block = state[SPLINE_KEY]
+    ds = _array_dataset(group, SPLINE_KEY, np.asarray(block["coefficients"]))
+    set_text_attr(ds, "kind", str(block["kind"]), inline=True)
+    ds.attrs["degree"] = int(block["degree"])
+    ds.attrs["knot_index"] = np.asarray(block["knot_index"], dtype=np.int32)
+    set_text_attr(ds, "sha256", str(block["sha256"]), inline=True)
+
+
+#: The attributes of a stored spline block, exactly.
+_SPLINE_ATTRS = frozenset({"kind", "degree", "knot_index", "sha256"})
+
+
+def _read_model(group, max_bytes) -> dict:
+    """A model's state as read back (:func:`read_state`), a spline block decoded into
+    ``scores`` once, strictly (:func:`.score_spline.decode_block`); the block is kept
+    under ``scores_spline`` as :func:`.score_spline.make_block` made it.
+
+    Raises
+    ------
+    ValueError
+        A damaged or inconsistent block: scores stored both ways, a block that is not a
+        dataset with exactly its attributes, a model without the wavelengths or components
+        to decode it against, a storage record that disagrees with what is stored, or any
+        refusal of :func:`.score_spline.decode_block`.
+    """
+    state = read_state(group, max_bytes)
+    storage = state.get("storage")
+    said = storage.get("scores") if isinstance(storage, dict) else None
+    said_kind = said.get("kind") if isinstance(said, dict) else None
+    if SPLINE_KEY not in state:
+        if said_kind == score_spline.KIND:
+            raise ValueError("its storage record names a spline of the scores, but the file "
+                             "holds none")
+        return state
+    if "scores" in state:
+        raise ValueError("it stores its scores both as an array and as a spline")
+    if said_kind != score_spline.KIND:
+        raise ValueError("it holds a spline of its scores its storage record does not name")
+    ds = group[SPLINE_KEY]
+    if not isinstance(ds, _h5py().Dataset) or set(ds.attrs.keys()) != _SPLINE_ATTRS:
+        raise ValueError(f"its spline of the scores is not a dataset with the attributes "
+                         f"{sorted(_SPLINE_ATTRS)}")
+    text = {k: ds.attrs[k] for k in ("kind", "sha256")}
+    for k, v in text.items():
+        if not isinstance(v, bytes):
+            raise ValueError(f"its spline's {k} is not text")
+    block = {"kind": text["kind"].decode("utf-8", "replace"), "degree": ds.attrs["degree"],
+             "knot_index": ds.attrs["knot_index"], "coefficients": state[SPLINE_KEY],
+             "sha256": text["sha256"].decode("utf-8", "replace")}
+    w, comps = state.get("wavelengths_nm"), state.get("components")
+    if not (isinstance(w, np.ndarray) and w.ndim == 1 and w.dtype.kind == "f"
+            and w.size >= 2 and np.all(np.isfinite(w)) and np.all(np.diff(w) > 0)
+            and isinstance(comps, np.ndarray) and comps.ndim == 2):
+        raise ValueError("its spline of the scores lacks increasing wavelengths or a 2-d "
+                         "components array to decode against")
+    state["scores"] = score_spline.decode_block(block, w, comps.shape[0])
+    state[SPLINE_KEY] = block
+    return state
+
+
+def _check_model_layout(tissues: dict, version: int, damaged) -> None:
+    """Refuse a spline block in a file whose layout predates it."""
+    if version >= SPLINE_LAYOUT:
+        return
+    for name, rec in tissues.items():
+        for mname, state in rec.models.items():
+            if SPLINE_KEY in state:
+                raise damaged(f"tissue {name!r} model {mname!r} holds a spline of its scores, "
+                              f"which layout {version} does not have (layout {SPLINE_LAYOUT})")
+
+
+def state_bytes(state: dict) -> int:
+    """Bytes ``state`` adds to a database file when stored as a model's entries are
+    (compact, a spline block as one dataset, HDF5 1.10 headers): data and metadata,
+    measured by writing it to an in-memory HDF5 file."""
+    h5py = _h5py()
+    import io
+
+    def size(fill) -> int:
+        buf = io.BytesIO()
+        with h5py.File(buf, "w", libver=HDF5_LIBVER) as f:
+            fill(f.create_group("m"))
+        return buf.getbuffer().nbytes
+
+    return size(lambda g: _write_model(g, state)) - size(lambda g: None)
+
+
 # -- writing --------------------------------------------------------------------------------
 @contextlib.contextmanager
 def _signals_held():
@@ -442,7 +553,7 @@ def _write_h5(tmp: Path, contents: DatabaseContents) -> None:
             if rec.models:
                 models = g.create_group("models")
                 for mname, state in rec.models.items():
-                    write_state(models.create_group(mname), state, compact=True)
+                    _write_model(models.create_group(mname), state)
 
 
 def _write_cumulative(g, rec: TissueRecord) -> None:
@@ -539,6 +650,7 @@ def _read_verified(f, path, max_bytes) -> DatabaseContents:
         tissues[name] = _read_tissue(g, name, path, max_bytes)
     if not tissues:
         raise DatabaseError(f"{path} holds no tissues; rebuild it with 'phasedb build'")
+    _check_model_layout(tissues, version, damaged)
     try:
         source_hash, created_by = _text_attr(f, "source_hash"), _text_attr(f, "created_by")
     except DatabaseError as exc:
@@ -597,7 +709,10 @@ def _read_tissue(g, name, path, max_bytes) -> TissueRecord:
             sub = mg[mname]
             if not isinstance(sub, _h5py().Group):
                 raise damaged(f"model {mname!r} is not a group")
-            models[mname] = read_state(sub, max_bytes)
+            try:
+                models[mname] = _read_model(sub, max_bytes)
+            except ValueError as exc:
+                raise damaged(f"model {mname!r}: {exc}") from None
     if store == "model" and not models:
         raise damaged("is stored as a model but has no models group")
     return TissueRecord(wl, th, cum, prov, models, store=store, stored_bytes=_storage_bytes(g))

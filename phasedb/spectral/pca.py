@@ -764,25 +764,40 @@ class SpectralPCA:
         The components, mean and scores are stored in float32 when the model made of those
         rounded numbers still reconstructs every training profile within ``tol_pct``
         (checked on the rounded numbers, every row, as the fit checks its own); otherwise
-        in float64. The per-profile errors are those of the arrays stored (recomputed
-        after the rounding), and they and the leave-one-out errors are recorded in float32
+        in float64. Then the scores are tried as a cubic B-spline across wavelength
+        (:func:`phasedb.spectral.smooth_scores.encode`: knots added where a profile is
+        beyond the tolerance, coefficients in the same precision, checked on the decoded
+        scores with the stored components and mean); the spline is kept only if every
+        profile is within ``tol_pct`` and its block is smaller in the file than the scores
+        it replaces, and the model's ``scores`` are then exactly the decoded ones. The
+        per-profile errors are those of the model stored (recomputed after the rounding
+        and the spline), and they and the leave-one-out errors are recorded in float32
         rounded up, so that a recorded error never understates the float64 one.
         ``state["storage"]`` says what was chosen: ``precision`` ("float32" or "float64"),
         ``arrays`` (those stored in it), ``errors`` ("float32, rounded up"),
-        ``max_error_pct`` (of the stored model, over the training profiles) and
-        ``tol_pct``.
+        ``max_error_pct`` (of the stored model, over the training profiles), ``tol_pct``
+        and ``scores``: ``kind`` ("cubic B-spline" or "array"), ``bytes`` (of the scores
+        as stored), ``array_bytes`` (of the scores as an array in that precision), and for
+        a spline ``knots``, ``coefficients`` (per component) and ``passes``, else
+        ``spline`` (one line: why no spline was kept).
 
         Parameters
         ----------
         read_rows : callable
             ``read_rows(start, stop) -> (stop - start, m)``: the training profiles'
             cumulatives, rows in wavelength order (read a block of
-            :attr:`_STORAGE_ROWS` at a time).
+            :attr:`_STORAGE_ROWS` at a time; the spline's search reads them once a pass).
 
         Returns
         -------
         dict
+            With the spline: also ``scores_spline`` (the block of
+            :func:`phasedb.measured.score_spline.make_block`), which the database writes in
+            place of ``scores``.
         """
+        from ..measured.store import state_bytes
+        from .smooth_scores import encode
+
         state = self.to_state()
         tol = float(self.tol_pct)
         rounded = {k: state[k].astype(np.float32) for k in ("components", "mean", "scores")}
@@ -793,15 +808,35 @@ class SpectralPCA:
             state.update(rounded)
             state["profile_error_pct"], state["training_rms_pct"] = err, rms_pct
             state["n_repaired"] = repaired
+        dtype = np.float32 if single else np.float64
+        mean, components = (state[k].astype(np.float64) for k in ("mean", "components"))
+        array_bytes = state_bytes({"scores": state["scores"]})
+        block, decoded, checked, passes = encode(
+            state["wavelengths_nm"], self.scores_,
+            lambda s: self._stored_errors(read_rows, mean, components, s), tol, dtype,
+            lambda b: state_bytes({"scores_spline": b}), array_bytes)
+        arrays = ["components", "mean", "scores"]
+        if block is not None:
+            state["scores"], state["scores_spline"] = decoded, block
+            state["profile_error_pct"], state["training_rms_pct"], state["n_repaired"] = checked
+            arrays[-1] = "scores_spline"
+            scores = {"kind": "cubic B-spline", "bytes": state_bytes({"scores_spline": block}),
+                      "array_bytes": array_bytes, "knots": int(block["knot_index"].size),
+                      "coefficients": int(block["coefficients"].shape[0]),
+                      "passes": int(passes)}
+        else:
+            scores = {"kind": "array", "bytes": array_bytes, "array_bytes": array_bytes,
+                      "spline": decoded}
         for key in ("profile_error_pct", "training_rms_pct", "loo_rms_pct"):
             state[key] = _float32_up(state[key])
         state["reconstruction_error_pct"] = float(np.max(state["profile_error_pct"], initial=0.0))
         state["storage"] = {
             "precision": "float32" if single else "float64",
-            "arrays": ["components", "mean", "scores"],
+            "arrays": arrays,
             "errors": "float32, rounded up",
             "max_error_pct": state["reconstruction_error_pct"],
             "tol_pct": tol,
+            "scores": scores,
         }
         return state
 

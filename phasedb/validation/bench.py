@@ -634,7 +634,9 @@ def _bench_storage(quick: bool):
     cache = default_database_path().parent
     rows = [f"model-only files at {STORAGE_TOLERANCE_PCT:g} pp against the raw float64 numbers",
             f"  {'dataset':<11}{'profiles':>9}{'bins':>6}{'comps':>6}{'precision':>10}"
-            f"{'raw B':>10}{'file B':>9}{'ratio':>8}{'array B':>9}  target"]
+            f"{'scores as':>16}{'raw B':>10}{'file B':>9}{'ratio':>8}{'array B':>9}  target"]
+    parts = [f"  data bytes by part: {'dataset':<11}{'scores':>7}{'components':>11}{'mean':>6}"
+             f"{'errors':>7}{'grids':>6}{'metadata':>9}   scores with headers: stored / as array"]
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, grid in grids.items():
@@ -647,18 +649,55 @@ def _bench_storage(quick: bool):
             file_bytes = out.stat().st_size
             ratio = t["bytes_raw"] / file_bytes
             target = STORAGE_TARGETS[name]
+            storage = t["model_storage"]
+            scores = storage["scores"]
+            kind = (f"spline {scores['coefficients']}/{t['profiles']}"
+                    if scores["kind"] == "cubic B-spline" else "array")
+            by_part = _stored_parts(out, name)
             results[name] = {"profiles": t["profiles"], "bins": t["bins"],
                              "components": t["components"], "bytes_raw": t["bytes_raw"],
                              "file_bytes": file_bytes, "ratio": ratio,
                              "array_bytes": array_bytes,
-                             "precision": t["model_storage"]["precision"],
+                             "precision": storage["precision"], "scores": scores,
+                             "bytes_by_part": by_part,
                              "max_error_pct": t["max_reconstruction_error_pct"],
                              "target_ratio": target, "grid": grid}
             mark = "met" if ratio >= target else "NOT met"
             rows.append(f"  {name:<11}{t['profiles']:>9}{t['bins']:>6}{t['components']:>6}"
-                        f"{t['model_storage']['precision']:>10}{t['bytes_raw']:>10}"
+                        f"{storage['precision']:>10}{kind:>16}{t['bytes_raw']:>10}"
                         f"{file_bytes:>9}{ratio:>7.1f}x{array_bytes:>9}  >= {target:g}x {mark}")
+            parts.append(f"  {'':<20}{name:<11}{by_part['scores']:>7}{by_part['components']:>11}"
+                         f"{by_part['mean']:>6}{by_part['errors']:>7}{by_part['grids']:>6}"
+                         f"{file_bytes - sum(by_part.values()):>9}   {scores['bytes']} / "
+                         f"{scores['array_bytes']} B")
+            if scores["kind"] != "cubic B-spline":
+                parts.append(f"    {name}: no spline of the scores: {scores['spline']}")
+    rows += parts
+    rows.append("  (scores as spline c/n: c coefficients per component for n wavelengths; "
+                "metadata: the file's headers, attributes and checksum block)")
     return "\n".join(rows), results
+
+
+def _stored_parts(path, tissue: str) -> dict:
+    """Bytes of a model-only tissue's datasets by part: ``scores`` (array or spline),
+    ``components``, ``mean``, ``errors`` (the other model arrays: recorded errors,
+    explained variance, wavelengths) and ``grids`` (the tissue's wavelength and angle grids)."""
+    import h5py
+
+    out = dict.fromkeys(("scores", "components", "mean", "errors", "grids"), 0)
+    with h5py.File(path, "r") as f:
+        g = f["tissues"][tissue]
+        for key in ("wavelength_nm", "theta_upper_deg"):
+            out["grids"] += int(g[key].id.get_storage_size())
+
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                part = name.split("/")[0]
+                part = "scores" if part in ("scores", "scores_spline") else part
+                out[part if part in out else "errors"] += int(obj.id.get_storage_size())
+
+        g["models/spectral"].visititems(visit)
+    return out
 
 
 # --- section: peers ---
