@@ -154,6 +154,11 @@ def test_storage_section_measures_whole_files_against_raw_numbers(quick):
         assert 0 < row["array_bytes"] < row["file_bytes"]
         assert row["precision"] in ("float32", "float64")
         assert row["max_error_pct"] <= bench.STORAGE_TOLERANCE_PCT
+        parts = row["bytes_by_part"]
+        assert set(parts) == {"scores", "components", "mean", "errors", "grids"}
+        assert sum(parts.values()) == row["array_bytes"]  # every dataset of the tissue, once
+        assert row["scores"]["kind"] in ("cubic B-spline", "array")
+        assert row["scores"]["bytes"] <= row["scores"]["array_bytes"]  # the smaller one kept
 
 
 def test_peers_compare_mixed_table_sets_with_single_tables(quick):

@@ -164,6 +164,18 @@ def test_the_reader_decodes_the_scores_the_check_used_bit_for_bit(built):
     np.testing.assert_allclose(recorded, actual, rtol=2 * 2.0**-23, atol=1e-12)
 
 
+def test_out_of_core_builds_choose_the_spline_with_the_same_check(built):
+    raw, _, tmp = built
+    db = PhaseDB.build([], hdf5_files=[raw.path], out=tmp / "chunked.h5", store="model",
+                       tolerance_pct=0.05, chunk_rows=16)  # rows read in blocks, every pass
+    assert db.compression("gamma")["model_storage"]["scores"]["kind"] == "cubic B-spline"
+    cum = np.stack([p.cumulative for p in raw.measured("gamma")])
+    got = np.stack([p.cumulative for p in db.measured("gamma")])
+    actual = 100 * np.max(np.abs(got - cum), axis=1)
+    recorded = db.spectral_model("gamma").profile_error_pct_
+    assert actual.max() <= 0.05 and np.all(recorded >= actual)
+
+
 def test_info_json_names_the_spline(built, capsys):
     _, model, _ = built
     assert main(["info", "--db", str(model.path), "--json"]) == 0

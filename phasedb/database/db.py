@@ -538,7 +538,8 @@ class PhaseDB:
             ``loo_rms_pct`` (RMS of the leave-one-wavelength-out errors, pp, or None);
             ``model_storage`` (how the model's arrays are stored: ``precision`` "float32"
             where the tolerance allowed it in a model-only tissue, else "float64", the
-            ``arrays`` concerned, the ``errors``' precision; see
+            ``arrays`` concerned, the ``errors``' precision, and since layout 4 ``scores``:
+            their ``kind``, "cubic B-spline" or "array", and bytes; see
             :meth:`~phasedb.spectral.pca.SpectralPCA.storage_state`; None without a model).
         """
         rec = self._record(tissue)

@@ -622,7 +622,10 @@ def _bench_storage(quick: bool):
     """Model-only database files (``--store model`` at 0.05 pp) against the raw float64
     numbers they replace: the whole file's bytes, for the report's Intralipid-10% set
     (601 x 360) and the polystyrene beads (301 x 180), whose profile ripples with
-    wavelength. Each dataset is computed by Mie theory once and cached."""
+    wavelength. Each dataset is computed by Mie theory once and cached. Also each file's
+    data bytes by part (scores, array or spline; components; mean; recorded errors and the
+    other model arrays; grids) and the rest (metadata), and the scores' bytes with their
+    headers against the scores as an array."""
     import tempfile
 
     from ..database.db import PhaseDB, default_database_path
