@@ -91,9 +91,9 @@ def test_knots_are_added_where_the_error_demands():
     def check(decoded):
         return (100.0 * np.max(np.abs(decoded - s), axis=1),)
 
-    block, decoded, checked, passes = smooth_scores.encode(
+    block, decoded, checked, passes, why = smooth_scores.encode(
         w, s, check, 0.01, np.float64, lambda b: 8 * b["coefficients"].size, 8 * s.size)
-    assert block is not None and passes > 1
+    assert block is not None and passes > 1 and why == ""
     assert np.max(checked[0]) <= 0.01
     assert np.array_equal(decoded, score_spline.decode(w, block["knot_index"], block["coefficients"]))
     breaks = w[block["knot_index"]]
@@ -102,12 +102,37 @@ def test_knots_are_added_where_the_error_demands():
     assert near > 2 * max(far, 1)  # dense knots at the ripple, sparse elsewhere
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.integers(5, 300), st.floats(0.5, 40.0), st.floats(1e-6, 1.0),
+       st.sampled_from([np.float32, np.float64]), st.integers(0, 2**32 - 1))
+def test_a_kept_spline_meets_the_tolerance_and_decodes_as_checked(n, freq, tol, dtype, seed):
+    rng = np.random.default_rng(seed)
+    w = np.sort(rng.choice(np.arange(4000), size=n, replace=False)) * 0.25 + 400.0
+    x = (w - w[0]) / (w[-1] - w[0])
+    s = np.stack([np.sin(freq * x + rng.uniform(0, 6)), x**3 - x], axis=1)
+
+    def check(decoded):
+        return (100.0 * np.max(np.abs(decoded - s), axis=1),)
+
+    limit = s.size * np.dtype(dtype).itemsize
+    out = smooth_scores.encode(w, s, check, tol, dtype,
+                               lambda b: b["coefficients"].nbytes + b["knot_index"].nbytes, limit)
+    if out.block is None:
+        assert out.why and out.scores is None
+        return
+    assert np.max(out.checked[0]) <= tol
+    assert out.block["coefficients"].dtype == dtype
+    assert out.block["coefficients"].nbytes + out.block["knot_index"].nbytes < limit
+    read = score_spline.decode_block(out.block, w.copy(), 2)  # as a reader decodes it
+    assert read.tobytes() == out.scores.tobytes()
+
+
 def test_noise_is_not_splined_and_says_why():
     w = np.linspace(0.0, 1.0, 60)
     s = np.random.default_rng(0).normal(size=(60, 2))
     out = smooth_scores.encode(w, s, lambda d: (100 * np.max(np.abs(d - s), axis=1),), 1e-3,
                                np.float32, lambda b: 4 * b["coefficients"].size, 4 * s.size)
-    assert out[0] is None and isinstance(out[1], str) and "spline" in out[1]
+    assert out.block is None and out.scores is None and "spline" in out.why
 
 
 def test_a_block_no_smaller_than_the_array_is_not_kept():
@@ -115,7 +140,7 @@ def test_a_block_no_smaller_than_the_array_is_not_kept():
     s = np.stack([w, w * w], axis=1)
     out = smooth_scores.encode(w, s, lambda d: (np.zeros(50),), 1.0, np.float32,
                                lambda b: 1000, 999)
-    assert out[0] is None and "1000 bytes" in out[1] and "999" in out[1]
+    assert out.block is None and "1000 bytes" in out.why and "999" in out.why
 
 
 # -- the stored model -------------------------------------------------------------------------

@@ -54,7 +54,9 @@ from typing import Callable, Mapping
 import numpy as np
 
 from ..errors import ParameterError, WavelengthError, unknown_name_error
+from ..measured.store import state_bytes
 from ..numerics import lookup
+from . import smooth_scores
 from .cumulative import RESOLUTION, fractions, rms, rms_bin_error_pct, valid_cumulative
 from .interpolate import SCORE_AT_GAP, SCORE_INTERPOLATIONS, bracket
 
@@ -795,9 +797,6 @@ class SpectralPCA:
             :func:`phasedb.measured.score_spline.make_block`), which the database writes in
             place of ``scores``.
         """
-        from ..measured.store import state_bytes
-        from .smooth_scores import encode
-
         state = self.to_state()
         tol = float(self.tol_pct)
         rounded = {k: state[k].astype(np.float32) for k in ("components", "mean", "scores")}
@@ -811,22 +810,24 @@ class SpectralPCA:
         dtype = np.float32 if single else np.float64
         mean, components = (state[k].astype(np.float64) for k in ("mean", "components"))
         array_bytes = state_bytes({"scores": state["scores"]})
-        block, decoded, checked, passes = encode(
+        spline = smooth_scores.encode(
             state["wavelengths_nm"], self.scores_,
             lambda s: self._stored_errors(read_rows, mean, components, s), tol, dtype,
             lambda b: state_bytes({"scores_spline": b}), array_bytes)
         arrays = ["components", "mean", "scores"]
-        if block is not None:
-            state["scores"], state["scores_spline"] = decoded, block
-            state["profile_error_pct"], state["training_rms_pct"], state["n_repaired"] = checked
+        if spline.block is not None:
+            block = spline.block
+            state["scores"], state["scores_spline"] = spline.scores, block
+            (state["profile_error_pct"], state["training_rms_pct"],
+             state["n_repaired"]) = spline.checked
             arrays[-1] = "scores_spline"
             scores = {"kind": "cubic B-spline", "bytes": state_bytes({"scores_spline": block}),
                       "array_bytes": array_bytes, "knots": int(block["knot_index"].size),
                       "coefficients": int(block["coefficients"].shape[0]),
-                      "passes": int(passes)}
+                      "passes": int(spline.passes)}
         else:
             scores = {"kind": "array", "bytes": array_bytes, "array_bytes": array_bytes,
-                      "spline": decoded}
+                      "spline": spline.why}
         for key in ("profile_error_pct", "training_rms_pct", "loo_rms_pct"):
             state[key] = _float32_up(state[key])
         state["reconstruction_error_pct"] = float(np.max(state["profile_error_pct"], initial=0.0))

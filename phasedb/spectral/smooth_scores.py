@@ -27,16 +27,31 @@ smoothing factor bounds the scores' error, not the profiles'.
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
 from ..measured import score_spline
 
-__all__ = ["MAX_PASSES", "encode"]
+__all__ = ["MAX_PASSES", "SplineChoice", "encode"]
 
 #: Passes (each one reconstruction of every stored profile) before the spline is given up.
 MAX_PASSES = 40
+
+
+class SplineChoice(NamedTuple):
+    """What :func:`encode` found: a block and the scores it decodes to, or why none."""
+
+    #: The block (:func:`phasedb.measured.score_spline.make_block`), or None.
+    block: dict | None
+    #: The decoded scores (n, k), float64, exactly as a reader decodes them; None without.
+    scores: np.ndarray | None
+    #: ``check``'s result on those scores; None without a block.
+    checked: tuple | None
+    #: Passes made (each one ``check`` of every profile).
+    passes: int
+    #: One line: why no spline was kept ("" with a block).
+    why: str = ""
 
 
 def encode(wavelengths_nm, scores, check: Callable, tol_pct: float, dtype,
@@ -63,10 +78,7 @@ def encode(wavelengths_nm, scores, check: Callable, tol_pct: float, dtype,
 
     Returns
     -------
-    (block, decoded, checked, passes) or (None, reason, None, passes)
-        ``block`` (:func:`phasedb.measured.score_spline.make_block`), the decoded scores
-        (n, k) float64, the ``check`` result on them, and the passes made; or, when no spline
-        pays off, None and one line saying why.
+    SplineChoice
     """
     w = np.asarray(wavelengths_nm, dtype=np.float64)
     s = np.asarray(scores, dtype=np.float64)
@@ -75,30 +87,34 @@ def encode(wavelengths_nm, scores, check: Callable, tol_pct: float, dtype,
     for passes in range(1, MAX_PASSES + 1):
         if knot_index.size + score_spline.DEGREE - 1 >= n:
             if passes == 1:
-                return None, (f"{n} wavelengths: a cubic spline has at least "
-                              f"{score_spline.DEGREE + 1} coefficients per component"), None, 0
-            return None, (f"the spline needed as many coefficients per component as there "
-                          f"are wavelengths ({n}) after {passes - 1} passes"), None, passes - 1
+                return _none(0, f"{n} wavelengths: a cubic spline has at least "
+                                f"{score_spline.DEGREE + 1} coefficients per component")
+            return _none(passes - 1, f"the spline needed as many coefficients per component "
+                                     f"as there are wavelengths ({n}) after {passes - 1} passes")
         basis = score_spline.basis_matrix(w, knot_index)
         coefficients = np.linalg.lstsq(basis, s, rcond=None)[0].astype(dtype)
         decoded = score_spline.decode(w, knot_index, coefficients)
         block = score_spline.make_block(knot_index, coefficients, decoded)
         nbytes = size_of(block)
         if nbytes >= max_bytes:
-            return None, (f"a spline of {knot_index.size} knots already costs {nbytes} bytes, "
-                          f"the scores as an array {max_bytes}"), None, passes
+            return _none(passes, f"a spline of {knot_index.size} knots already costs {nbytes} "
+                                 f"bytes, the scores as an array {max_bytes}")
         if not np.all(np.isfinite(decoded)):
-            return None, "the spline's decoded scores overflowed", None, passes
+            return _none(passes, "the spline's decoded scores overflowed")
         checked = check(decoded)
         err = np.asarray(checked[0], dtype=np.float64)
         failing = ~(err <= tol_pct)  # NaN fails
         if not failing.any():
-            return block, decoded, checked, passes
+            return SplineChoice(block, decoded, checked, passes)
         knot_index = _refined(w, knot_index, np.flatnonzero(failing))
         if knot_index is None:
-            return None, ("profiles beyond the tolerance lie in knot spans that cannot be "
-                          f"halved (after {passes} passes)"), None, passes
-    return None, f"no spline within the tolerance after {MAX_PASSES} passes", None, MAX_PASSES
+            return _none(passes, "profiles beyond the tolerance lie in knot spans that "
+                                 f"cannot be halved (after {passes} passes)")
+    return _none(MAX_PASSES, f"no spline within the tolerance after {MAX_PASSES} passes")
+
+
+def _none(passes: int, why: str) -> SplineChoice:
+    return SplineChoice(None, None, None, passes, why)
 
 
 def _refined(w, knot_index, failing_rows):
