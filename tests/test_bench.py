@@ -159,6 +159,8 @@ def test_storage_section_measures_whole_files_against_raw_numbers(quick):
         assert sum(parts.values()) == row["array_bytes"]  # every dataset of the tissue, once
         assert row["scores"]["kind"] in ("cubic B-spline", "array")
         assert row["scores"]["bytes"] <= row["scores"]["array_bytes"]  # the smaller one kept
+        mid = row["mid_gap"]  # interpolated profiles against Mie theory half-way
+        assert mid["wavelengths"] >= 2 and 0 < mid["stored_pct"] < 1
 
 
 def test_peers_compare_mixed_table_sets_with_single_tables(quick):

@@ -640,6 +640,7 @@ def _bench_storage(quick: bool):
             f"{'scores as':>16}{'raw B':>10}{'file B':>9}{'ratio':>8}{'array B':>9}  target"]
     parts = [f"  data bytes by part: {'dataset':<11}{'scores':>7}{'components':>11}{'mean':>6}"
              f"{'errors':>7}{'grids':>6}{'metadata':>9}   scores with headers: stored / as array"]
+    notes = []
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, grid in grids.items():
@@ -657,12 +658,13 @@ def _bench_storage(quick: bool):
             kind = (f"spline {scores['coefficients']}/{t['profiles']}"
                     if scores["kind"] == "cubic B-spline" else "array")
             by_part = _stored_parts(out, name)
+            mid = _mid_gap_errors_pct(db, name, path, grid, cache)
             results[name] = {"profiles": t["profiles"], "bins": t["bins"],
                              "components": t["components"], "bytes_raw": t["bytes_raw"],
                              "file_bytes": file_bytes, "ratio": ratio,
                              "array_bytes": array_bytes,
                              "precision": storage["precision"], "scores": scores,
-                             "bytes_by_part": by_part,
+                             "bytes_by_part": by_part, "mid_gap": mid,
                              "max_error_pct": t["max_reconstruction_error_pct"],
                              "target_ratio": target, "grid": grid}
             mark = "met" if ratio >= target else "NOT met"
@@ -674,11 +676,55 @@ def _bench_storage(quick: bool):
                          f"{file_bytes - sum(by_part.values()):>9}   {scores['bytes']} / "
                          f"{scores['array_bytes']} B")
             if scores["kind"] != "cubic B-spline":
-                parts.append(f"    {name}: no spline of the scores: {scores['spline']}")
-    rows += parts
+                notes.append(f"  {name}: no spline of the scores: {scores['spline']}")
+            notes.append(f"  {name}: at {mid['wavelengths']} wavelengths half-way between "
+                         f"stored ones (Mie theory there), the stored model errs by at most "
+                         f"{mid['stored_pct']:.4f} pp; with float32 array scores "
+                         f"{mid['array_scores_pct']:.4f} pp")
+    rows += parts + notes
     rows.append("  (scores as spline c/n: c coefficients per component for n wavelengths; "
                 "metadata: the file's headers, attributes and checksum block)")
     return "\n".join(rows), results
+
+
+#: About this many wavelengths half-way between stored ones are computed to check the
+#: interpolated profiles against.
+MID_GAP_WAVELENGTHS = 25
+
+
+def _mid_gap_errors_pct(db, tissue: str, dense_path, grid: dict, cache) -> dict:
+    """The stored model's profiles half-way between its wavelengths against Mie theory there.
+
+    About :data:`MID_GAP_WAVELENGTHS` gaps, evenly spread, computed on the same bins (and
+    cached like the dataset). Returns the number of wavelengths, the stored model's largest
+    error (pp of cumulative) and that of the same model (components, mean) with the raw
+    profiles' own scores on it, rounded to float32, in place of a spline's.
+    """
+    import h5py
+
+    from ..spectral.pca import SpectralPCA
+    from ..spectral.phantoms import mie_dataset
+
+    model = db.spectral_model(tissue)
+    w = model.wavelengths_nm_
+    step = float(grid["step_nm"])
+    stride = max(1, round((w.size - 1) / MID_GAP_WAVELENGTHS))
+    truth = mie_dataset(tissue, cache, start_nm=float(w[0]) + step / 2,
+                        stop_nm=float(w[-1]) - step / 2, step_nm=step * stride,
+                        bin_deg=grid["bin_deg"])
+    with h5py.File(truth, "r") as f:
+        q, want = f["tissues"][tissue]["wavelength_nm"][()], f["tissues"][tissue]["cumulative"][()]
+    with h5py.File(dense_path, "r") as f:
+        cumulative = f["tissues"][tissue]["cumulative"][()]
+    state = model.to_state()
+    state["scores"] = model.transform(cumulative).astype(np.float32).astype(np.float64)
+    array_model = SpectralPCA.from_state(state)
+
+    def worst(m):
+        return float(100.0 * np.max(np.abs(m.predict(q) - want)))
+
+    return {"wavelengths": int(q.size), "stored_pct": worst(model),
+            "array_scores_pct": worst(array_model)}
 
 
 def _stored_parts(path, tissue: str) -> dict:
