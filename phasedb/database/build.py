@@ -20,7 +20,7 @@ import numpy as np
 from .. import __version__
 from ..errors import DataFileError, ParameterError
 from ..measured.dense import DenseTissue, chunk_bounds
-from ..measured.profile import PROFILE_INTERPRETATION, Profile
+from ..measured.profile import PROFILE_INTERPRETATION, ProfileTable
 from ..measured.store import STORE_MODES, DatabaseContents, TissueRecord
 from ..spectral.pca import SpectralPCA
 
@@ -103,14 +103,16 @@ def _citation(header: str) -> str:
 _DOI = re.compile(r"\b10\.\d{4,9}/[^\s,;]+")
 
 
-def build_contents(profiles: Sequence[Profile], *, exclude: Sequence = (), source_hash: str = "",
+def build_contents(profiles: Sequence, *, exclude: Sequence = (), source_hash: str = "",
                    tolerance_pct=None, store: str = "both", dense: Sequence = ()) -> DatabaseContents:
     """Group measured profiles by tissue into the contents of a database.
 
     Parameters
     ----------
-    profiles : sequence of Profile
-        Measured profiles, from one or more files.
+    profiles : sequence of ProfileTable or Profile
+        Measured profiles, from one or more files: tables
+        (:func:`phasedb.measured.loader.load_csv_table`, one per file; no object per
+        profile) or single profiles, in any mix.
     exclude : sequence of (str, float)
         (tissue, wavelength_nm) pairs to leave out; each must match a profile.
     source_hash : str
@@ -142,9 +144,9 @@ def build_contents(profiles: Sequence[Profile], *, exclude: Sequence = (), sourc
             )
     tissues = {}
     if profiles or not dense or exclude:
-        by_tissue = _group_by_tissue(profiles, exclude)
-        tissues = {name: _tissue_record(name, group, tolerance_pct, store)
-                   for name, group in by_tissue.items()}
+        rows = _Rows(_tables(profiles))
+        tissues = {name: _tissue_record(name, rows, group, tolerance_pct, store)
+                   for name, group in _group_by_tissue(rows, exclude).items()}
     for name, rec in dense.items():
         if name in tissues:
             raise DataFileError(
@@ -156,66 +158,122 @@ def build_contents(profiles: Sequence[Profile], *, exclude: Sequence = (), sourc
     )
 
 
-def _group_by_tissue(profiles: Sequence[Profile], exclude: Sequence) -> dict:
-    """The profiles left after ``exclude``, by tissue, sorted by wavelength and checked."""
-    excluded = set()
+def _tables(profiles: Sequence) -> list:
+    """``profiles`` as tables, in order: runs of single profiles become tables."""
+    out, run = [], []
+    for item in profiles:
+        if isinstance(item, ProfileTable):
+            out.extend(ProfileTable.of_profiles(run))
+            run = []
+            out.append(item)
+        else:
+            run.append(item)
+    out.extend(ProfileTable.of_profiles(run))
+    return out
+
+
+class _Rows:
+    """Every row of several tables as flat arrays: its tissue, wavelength and table."""
+
+    def __init__(self, tables: list):
+        self.tables = tables
+        names: dict[str, int] = {}
+        codes = []
+        for t in tables:
+            lut = np.array([names.setdefault(nm, len(names)) for nm in t.names], dtype=np.intp)
+            codes.append(lut[t.codes] if len(t) else np.empty(0, dtype=np.intp))
+        self.names = list(names)
+        self.code = np.concatenate(codes) if codes else np.empty(0, dtype=np.intp)
+        self.wavelength_nm = (np.concatenate([t.wavelength_nm for t in tables]) if tables
+                              else np.empty(0))
+        self.table = np.repeat(np.arange(len(tables)), [len(t) for t in tables])
+        self.offset = np.cumsum([0] + [len(t) for t in tables])
+
+    def file(self, i) -> str:
+        return self.tables[self.table[i]].provenance.get("file")
+
+    def theta(self, i) -> np.ndarray:
+        return self.tables[self.table[i]].theta_upper_deg
+
+    def cumulative(self, rows) -> np.ndarray:
+        """The cumulative profiles of ``rows`` (indices into the flat arrays), stacked."""
+        out = np.empty((rows.size, self.theta(rows[0]).size))
+        for k in np.unique(self.table[rows]):
+            here = self.table[rows] == k
+            out[here] = self.tables[k].cumulative[rows[here] - self.offset[k]]
+        return out
+
+
+def _group_by_tissue(rows: _Rows, exclude: Sequence) -> dict:
+    """The rows left after ``exclude``, by tissue (in order of first appearance), each
+    sorted by wavelength (stably) and checked."""
+    code, wl = rows.code, rows.wavelength_nm
+    excluded = np.zeros(code.size, dtype=bool)
     for tissue, nm in exclude:
-        hit = [p for p in profiles if p.tissue == tissue and abs(p.wavelength_nm - nm) <= WAVELENGTH_MATCH_NM]
-        if not hit:
-            have = sorted({(p.tissue, p.wavelength_nm) for p in profiles})
+        hit = np.abs(wl - nm) <= WAVELENGTH_MATCH_NM
+        hit &= code == (rows.names.index(tissue) if tissue in rows.names else -1)
+        if not np.any(hit):
+            have = sorted(set(zip((rows.names[c] for c in code.tolist()), wl.tolist())))
             listing = ", ".join(f"{t}:{w:g}" for t, w in have)
             raise DataFileError(
                 f"--exclude {tissue}:{nm:g} matches no measurement; measured are {listing}"
             )
-        excluded.update(id(p) for p in hit)
-    by_tissue: dict[str, list[Profile]] = {}
-    for p in profiles:
-        if id(p) not in excluded:
-            by_tissue.setdefault(p.tissue, []).append(p)
-    if not by_tissue:
+        excluded |= hit
+    kept = np.flatnonzero(~excluded)
+    if not kept.size:
         raise DataFileError("nothing left to build: every measurement was excluded")
-    for name, group in by_tissue.items():
-        group.sort(key=lambda p: p.wavelength_nm)
-        _check_group(name, group)
+    kept = kept[np.lexsort((wl[kept], code[kept]))]  # by tissue, then wavelength; stable
+    bounds = np.flatnonzero(np.diff(code[kept])) + 1
+    groups = {rows.names[code[g[0]]]: g for g in np.split(kept, bounds)}
+    by_tissue = {}
+    for c in dict.fromkeys(code[~excluded].tolist()):  # first appearance
+        name = rows.names[c]
+        _check_group(name, rows, groups[name])
+        by_tissue[name] = groups[name]
     return by_tissue
 
 
-def _check_group(name: str, group: list) -> None:
+def _check_group(name: str, rows: _Rows, group: np.ndarray) -> None:
     """One measurement per wavelength, and one set of angular bins, per tissue."""
-    for a, b in zip(group, group[1:]):
-        if b.wavelength_nm - a.wavelength_nm <= WAVELENGTH_MATCH_NM:
-            raise DataFileError(
-                f"{name} at {a.wavelength_nm:g} nm is measured twice (in "
-                f"{a.provenance.get('file')} and {b.provenance.get('file')}); keep one, "
-                "or leave one out with --exclude"
-            )
+    wl = rows.wavelength_nm[group]
+    close = np.flatnonzero(np.diff(wl) <= WAVELENGTH_MATCH_NM)
+    if close.size:
+        a, b = group[close[0]], group[close[0] + 1]
+        raise DataFileError(
+            f"{name} at {wl[close[0]]:g} nm is measured twice (in "
+            f"{rows.file(a)} and {rows.file(b)}); keep one, "
+            "or leave one out with --exclude"
+        )
+    tables = rows.table[group]
     ref = group[0]
-    for p in group[1:]:
-        # Profiles read from one file share one read-only array of angles.
-        if p.theta_upper_deg is not ref.theta_upper_deg and not np.array_equal(
-                p.theta_upper_deg, ref.theta_upper_deg):
-            raise DataFileError(
-                f"{name} at {p.wavelength_nm:g} nm ({p.provenance.get('file')}) uses angular "
-                f"bins {p.theta_upper_deg.tolist()} deg, but {ref.wavelength_nm:g} nm "
-                f"({ref.provenance.get('file')}) uses {ref.theta_upper_deg.tolist()}; "
-                "one tissue needs one set of bins (resample, or name the tissue differently)"
-            )
+    # Profiles read from one file share one array of angles: compare the files' arrays.
+    other = [k for k in np.unique(tables).tolist() if k != rows.table[ref]
+             and not np.array_equal(rows.tables[k].theta_upper_deg, rows.theta(ref))]
+    if other:
+        p = group[np.argmax(np.isin(tables, other))]
+        raise DataFileError(
+            f"{name} at {rows.wavelength_nm[p]:g} nm ({rows.file(p)}) uses angular "
+            f"bins {rows.theta(p).tolist()} deg, but {rows.wavelength_nm[ref]:g} nm "
+            f"({rows.file(ref)}) uses {rows.theta(ref).tolist()}; "
+            "one tissue needs one set of bins (resample, or name the tissue differently)"
+        )
 
 
-def _provenance(group: list) -> dict:
-    """A tissue's provenance from its profiles' files: citation, header, hashes, resolution."""
+def _provenance(rows: _Rows, group: np.ndarray) -> dict:
+    """A tissue's provenance from its rows' files: citation, header, hashes, resolution."""
+    tables = [rows.tables[k] for k in dict.fromkeys(rows.table[group].tolist())]
     headers = []
-    for p in group:
-        h = p.provenance.get("header", "")
+    for t in tables:  # in order of each file's first row by wavelength
+        h = t.provenance.get("header", "")
         if h not in headers:
             headers.append(h)
     header = "\n\n".join(headers)
     provenance = {
         "citation": " | ".join(_citation(h) for h in headers),
         "header": header,
-        "files": sorted({p.provenance.get("file", "") for p in group}),
-        "sha256": sorted({p.provenance.get("sha256", "") for p in group}),
-        "resolution_pct": max(p.provenance.get("resolution_pct", 0.0) for p in group),
+        "files": sorted({t.provenance.get("file", "") for t in tables}),
+        "sha256": sorted({t.provenance.get("sha256", "") for t in tables}),
+        "resolution_pct": max(t.provenance.get("resolution_pct", 0.0) for t in tables),
         "quantity": "cumulative fraction of transmitted radiation within theta, over solid angle",
         "interpretation": PROFILE_INTERPRETATION,
     }
@@ -225,12 +283,11 @@ def _provenance(group: list) -> dict:
     return provenance
 
 
-def _tissue_record(name: str, group: list, tolerance_pct=None, store="both") -> TissueRecord:
+def _tissue_record(name: str, rows: _Rows, group: np.ndarray, tolerance_pct=None,
+                   store="both") -> TissueRecord:
     """The stored record of one tissue: its profiles, provenance and spectral model."""
-    wavelengths = np.array([p.wavelength_nm for p in group])
-    cumulative = np.stack([p.cumulative for p in group])
-    return _record(name, wavelengths, group[0].theta_upper_deg.copy(), cumulative,
-                   _provenance(group), tolerance_pct, store)
+    return _record(name, rows.wavelength_nm[group], rows.theta(group[0]).copy(),
+                   rows.cumulative(group), _provenance(rows, group), tolerance_pct, store)
 
 
 def _record(name, wavelengths, theta_upper_deg, cumulative, provenance, tolerance_pct, store):

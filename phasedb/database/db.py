@@ -34,7 +34,7 @@ from ..errors import (
     unknown_name_error,
 )
 from ..measured.inputs import path_argument
-from ..measured.loader import load_csv
+from ..measured.loader import load_csv_table
 from ..measured.profile import PROFILE_INTERPRETATION, Profile
 from ..spectral.pca import SpectralPCA
 from .build import SPECTRAL_MODEL, SPECTRAL_PARAMS, WAVELENGTH_MATCH_NM, build_contents, dense_records
@@ -274,9 +274,7 @@ class PhaseDB:
                                 "use the shipped data")
         from ..measured.dense import open_dense
 
-        profiles = []
-        for f in files:
-            profiles.extend(load_csv(f, renormalize=renormalize))
+        profiles = [load_csv_table(f, renormalize=renormalize) for f in files]
         dense = []
         for f in dense_files:
             dense.extend(open_dense(f))

@@ -24,20 +24,20 @@ from __future__ import annotations
 import csv
 import decimal
 import hashlib
-import itertools
 import math
 import re
 from decimal import Decimal
 from pathlib import Path
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from ..errors import DataFileError
 from ..numerics import parse_number
 from .inputs import read_input
-from .profile import Profile
+from .profile import Profile, ProfileTable
 
-__all__ = ["load_csv", "parse_csv", "parse_decimal", "NORMALISATION_TOLERANCE_PCT",
+__all__ = ["load_csv", "load_csv_table", "parse_csv", "parse_csv_table", "parse_decimal", "NORMALISATION_TOLERANCE_PCT",
            "TISSUE_NAME_PATTERN", "WAVELENGTH_RANGE_NM"]
 
 #: A last value within this many percentage points of 100 is accepted as normalised
@@ -80,6 +80,12 @@ def load_csv(path, *, renormalize: bool = False) -> list[Profile]:
         :func:`phasedb.measured.inputs.max_input_bytes`, empty, or any value fails
         validation.
     """
+    return load_csv_table(path, renormalize=renormalize).profiles()
+
+
+def load_csv_table(path, *, renormalize: bool = False) -> ProfileTable:
+    """:func:`load_csv`'s profiles as one :class:`~phasedb.measured.profile.ProfileTable`
+    (the same numbers, no object per profile): what a build reads."""
     path = Path(path)
     raw = read_input(path, "measurement file", DataFileError)
     try:
@@ -88,7 +94,7 @@ def load_csv(path, *, renormalize: bool = False) -> list[Profile]:
         raise DataFileError(
             "is not UTF-8 text; save the measurements as a UTF-8 CSV file", path=path
         ) from None
-    return parse_csv(
+    return parse_csv_table(
         text, name=str(path), renormalize=renormalize, sha256=hashlib.sha256(raw).hexdigest()
     )
 
@@ -97,16 +103,24 @@ def parse_csv(
     text: str, *, name: str = "<string>", renormalize: bool = False, sha256: str | None = None
 ) -> list[Profile]:
     """Parse and validate the text of a measurement file; see :func:`load_csv`."""
+    return parse_csv_table(text, name=name, renormalize=renormalize, sha256=sha256).profiles()
+
+
+def parse_csv_table(
+    text: str, *, name: str = "<string>", renormalize: bool = False, sha256: str | None = None
+) -> ProfileTable:
+    """:func:`parse_csv`'s profiles as one :class:`~phasedb.measured.profile.ProfileTable`."""
     if sha256 is None:
         sha256 = hashlib.sha256(text.encode("utf-8")).hexdigest()
-    lines = _LINE_END.split(text)
+    # Without a CR the line ends are the LFs alone (str.split is several times faster).
+    lines = text.split("\n") if "\r" not in text else _LINE_END.split(text)
     comments, header, theta_deg, start = _preamble(lines, name)
     # Files of plain rows (all but hand-edited ones) are read a block of rows at a time;
     # anything else, including every error, goes row by row, which names the cell.
     plain = _plain_rows(lines[start:], len(header), renormalize) if header else None
     if plain is None:
         plain = _checked_rows(lines, start, header, name, renormalize)
-    tissues, wavelengths_nm, cumulative, decimals = plain
+    names, codes, wavelengths_nm, cumulative, decimals = plain
     # The resolution (one unit of the last decimal written) is a property of the file.
     provenance = {
         "file": Path(name).name,
@@ -114,14 +128,15 @@ def parse_csv(
         "header": "\n".join(comments),
         "resolution_pct": 10.0 ** (-decimals),
     }
-    return Profile._rows(tissues, wavelengths_nm, theta_deg, cumulative, source="measured",
-                         provenance=provenance)
+    return ProfileTable(names, codes, wavelengths_nm, theta_deg, cumulative, source="measured",
+                        provenance=provenance)
 
 
 def _checked_rows(lines, start, header, name, renormalize):
-    """The data rows read and checked one by one: tissues, wavelengths, cumulative, decimals."""
+    """The data rows read and checked one by one; returns what :func:`_plain_rows` does."""
     rows = _data_rows(lines, start, header, name)
-    tissues, wavelengths, cumulative = [], [], []
+    index: dict[str, int] = {}
+    codes, wavelengths, cumulative = [], [], []
     seen: dict[tuple[str, float], int] = {}
     decimals = 0
     for lineno, cells in rows:
@@ -136,10 +151,11 @@ def _checked_rows(lines, start, header, name, renormalize):
             )
         seen[key] = lineno
         decimals = max(decimals, digits)
-        tissues.append(tissue)
+        codes.append(index.setdefault(tissue, len(index)))
         wavelengths.append(wavelength_nm)
         cumulative.append(_normalise(cells[2:], values, renormalize, name, lineno, header[-1]))
-    return tissues, np.array(wavelengths), np.stack(cumulative), decimals
+    return (list(index), np.array(codes, dtype=np.intp), np.array(wavelengths),
+            np.stack(cumulative), decimals)
 
 
 def _preamble(lines, name):
@@ -188,10 +204,15 @@ def _cells(stripped: str, name, lineno) -> list[str]:
         ) from None
 
 
-#: Rows converted at a time by :func:`_plain_rows` (a few MB of cell strings).
-_BLOCK_ROWS = 8192
-#: A character that no plain number cell holds (a sign, an exponent, a space, a quote...).
-_NOT_PLAIN = re.compile(r"[^0-9.,]")
+#: Rows converted at a time by :func:`_plain_rows` (a few MB of text and its index arrays).
+_BLOCK_ROWS = 16384
+#: Longest number cell read from its bytes (15 characters: its digits below 2**53, exact).
+_EXACT_DIGITS = 15
+#: Longest tissue name read from the bytes (longer ones are read with str.split).
+_NAME_BYTES = 64
+#: 10**k as exact integers and exact doubles (k <= 22 is exact in float64).
+_POW10_INT = 10 ** np.arange(19, dtype=np.int64)
+_POW10 = 10.0 ** np.arange(23)
 
 
 def _plain_rows(lines, n_columns: int, renormalize: bool):
@@ -201,40 +222,36 @@ def _plain_rows(lines, n_columns: int, renormalize: bool):
     of digits and at most one '.' (no sign, exponent, space or quote), wavelengths in range,
     values in [0, 100] and non-decreasing, no (tissue, wavelength) twice, and each row
     normalised (or ``renormalize``). Exactly the rows :func:`_parse_row` and
-    :func:`_normalise` accept, with the same numbers to the last bit: a cell of digits and
-    one point is what :data:`phasedb.numerics.DECIMAL_PATTERN` accepts; ``float(cell + "e-2")`` is the double
-    nearest cell / 100, as ``float(Decimal(cell) / 100)`` is when the cell has no more
-    digits than the decimal context's precision (checked); the rest is the same arithmetic
-    on whole arrays. If any row is not plain this returns None and the caller reads the
-    file row by row, which accepts the row or names its problem.
+    :func:`_normalise` accept, with the same numbers to the last bit (see
+    :func:`_plain_block`); the checks are the same arithmetic on whole arrays. If any row
+    is not plain this returns None and the caller reads the file row by row, which accepts
+    the row or names its problem.
+
+    Returns
+    -------
+    (names, codes, wavelength_nm, cumulative, decimals) or None
+        The distinct tissue names in order of first appearance, each row's index into them
+        (n,), the wavelengths (n,), the cumulative fractions (n, m) and the most decimals
+        written in a value cell.
     """
     lines = [line for line in lines if line]
     if not lines:
         return None
-    n_values = n_columns - 2
     max_digits = min(28, decimal.getcontext().prec)
     lo, hi = WAVELENGTH_RANGE_NM
-    tissues, wavelengths, cumulative = [], [], []
+    index: dict[str, int] = {}
+    codes, wavelengths, cumulative = [], [], []
     decimals = 0
     for a in range(0, len(lines), _BLOCK_ROWS):
-        block = lines[a:a + _BLOCK_ROWS]
-        if set(map(str.count, block, itertools.repeat(",", len(block)))) != {n_columns - 1}:
+        block = _plain_block(lines[a:a + _BLOCK_ROWS], n_columns, max_digits)
+        if block is None:
             return None
-        cells = ",".join(block).split(",")
-        names = cells[0::n_columns]
-        distinct = set(names)
-        if not all(TISSUE_NAME_PATTERN.match(t) for t in distinct) or max(
-                map(len, distinct)) > csv.field_size_limit():
+        names, inverse, values, scaled, digits = block
+        new = [t for t in names if t not in index]
+        if new and (not all(TISSUE_NAME_PATTERN.match(t) for t in new)
+                    or max(map(len, new)) > csv.field_size_limit()):
             return None
-        del cells[0::n_columns]
-        if _NOT_PLAIN.search(",".join(cells)) or max(map(len, cells)) > max_digits:
-            return None
-        try:
-            numbers = np.fromiter(map(float, cells), dtype=np.float64, count=len(cells))
-        except ValueError:  # an empty cell, "." or two points
-            return None
-        numbers = numbers.reshape(len(block), n_values + 1)
-        wl, values = numbers[:, 0], numbers[:, 1:]
+        wl, values = values[:, 0], values[:, 1:]
         if not (np.all(wl >= lo) and np.all(wl <= hi) and np.all(values <= 100.0)
                 and np.all(np.diff(values, axis=1) >= 0)):
             return None
@@ -243,23 +260,143 @@ def _plain_rows(lines, n_columns: int, renormalize: bool):
         if not np.all(near | (bool(renormalize) & (last > 0))):
             return None
         out = values / last[:, None]
-        del cells[0::n_values + 1]  # the value cells only (wavelengths are not divided)
-        text = ",".join(cells)
         hundred = last == 100.0
-        if np.any(hundred):
-            scaled = (text.replace(",", "e-2,") + "e-2").split(",")
-            out[hundred] = np.fromiter(map(float, scaled), dtype=np.float64,
-                                       count=len(scaled)).reshape(values.shape)[hundred]
-        # Digits after the point of the value cells: the longest run of digits after a '.'.
-        while decimals < max_digits and re.search(rf"\.[0-9]{{{decimals + 1}}}", text):
-            decimals += 1
-        tissues.extend(names)
+        out[hundred] = scaled()[hundred]
+        decimals = max(decimals, digits)
+        code = np.array([index.setdefault(t, len(index)) for t in names], dtype=np.intp)
+        codes.append(code[inverse])
         wavelengths.append(wl)
         cumulative.append(out)
-    wavelengths = np.concatenate(wavelengths)
-    if len(set(zip(tissues, wavelengths.tolist()))) != len(tissues):
+    codes, wavelengths = np.concatenate(codes), np.concatenate(wavelengths)
+    order = np.lexsort((wavelengths, codes))
+    if np.any((np.diff(codes[order]) == 0) & (np.diff(wavelengths[order]) == 0)):
+        return None  # a (tissue, wavelength) twice: the row reader names both lines
+    return list(index), codes, wavelengths, np.concatenate(cumulative), decimals
+
+
+def _plain_block(block, n_columns: int, max_digits: int):
+    """One block of lines read from its bytes with whole-array arithmetic, if every line is
+    ``name,number,...`` with ``n_columns`` cells, each number cell of digits and at most
+    one '.' and at most ``max_digits`` long; else None. The names are not checked here.
+
+    A cell of digits ``N`` (the integer its digits write) with ``d`` of them after the point
+    is ``N / 10**d``; while ``N < 2**53`` and ``d <= 22`` both are exact doubles and one
+    IEEE division gives the double nearest the decimal, which is what ``float(cell)`` gives.
+    Likewise ``N / 10**(d + 2)`` is the double nearest ``cell / 100``, which is
+    ``float(Decimal(cell) / 100)`` when the cell has no more digits than the decimal
+    context's precision (``max_digits``). A block with a number cell longer than
+    :data:`_EXACT_DIGITS` characters is converted by ``float()`` cell by cell instead, to
+    the same numbers.
+
+    Returns
+    -------
+    (names, inverse, values, scaled, decimals) or None
+        The block's distinct names in order of first appearance and each line's index into
+        them (r,); ``values`` (r, n_columns - 1) the number cells; ``scaled()`` the value
+        cells (all but the wavelength) divided by 100 as above, (r, n_columns - 2);
+        ``decimals`` the most digits after a point in those value cells.
+    """
+    text = "\n".join(block) + "\n"
+    if not text.isascii() or "\0" in text:  # NUL: numpy's bytes strings drop trailing ones
         return None
-    return tissues, wavelengths, np.concatenate(cumulative), decimals
+    r, c = len(block), n_columns
+    b = np.frombuffer(text.encode("ascii"), dtype=np.uint8)
+    ends = np.flatnonzero((b == 44) | (b == 10))  # ',' and LF: each cell's end
+    # r LFs among r * c ends, each the last of its line's: exactly c - 1 commas per line.
+    if ends.size != r * c or not np.all(b[ends[c - 1::c]] == 10):
+        return None
+    starts = np.empty_like(ends)
+    starts[0] = 0
+    starts[1:] = ends[:-1] + 1
+    starts, ends = starts.reshape(r, c), ends.reshape(r, c)
+    names, inverse = _block_names(b, block, starts[:, 0], ends[:, 0])
+    starts, ends = starts[:, 1:].ravel(), ends[:, 1:].ravel()
+    lengths = ends - starts
+    width = int(lengths.max())
+    if int(lengths.min()) == 0 or width > max_digits:
+        return None  # an empty cell, or one too long for the decimal context
+    shape = (r, c - 1)
+    if width > _EXACT_DIGITS:
+        return _float_cells(text, starts, ends, shape)
+    # The number cells right-aligned in a (cells, width) table of bytes, '0' before a cell
+    # (a row of a sliding window over the bytes: no index array per byte).
+    padded = np.concatenate([np.full(width, 48, dtype=np.uint8), b])
+    cells = sliding_window_view(padded, width)[ends]  # bytes ends - width .. ends - 1
+    cells -= np.uint8(48)  # digits 0..9, '.' 254, anything else another value
+    cells *= np.arange(width) >= (width - lengths)[:, None]  # 0 before each cell
+    point = cells == 254
+    if not np.all((cells < 10) | point):
+        return None  # a sign, an exponent, a space, a quote, a letter...
+    n_points = point.view(np.uint8) @ np.ones(width, dtype=np.uint8)
+    if np.any(n_points > 1) or np.any(n_points == lengths):
+        return None  # two points, or "." alone
+    # Q: the digits read as one integer with the point as a digit 0. A cell with d digits
+    # after its point has Q = I * 10**(d + 1) + F, and the integer of its digits is
+    # N = I * 10**d + F (I, F: the digits before and after the point). Exact in float64:
+    # at most 15 digits, below 2**53.
+    cells *= ~point
+    q = (cells.astype(np.float64) @ _POW10[width - 1::-1]).astype(np.int64)
+    has_point = n_points == 1
+    d = np.where(has_point, width - 1 - np.argmax(point, axis=1), 0)
+    scale = _POW10_INT[d]
+    integers = np.where(has_point, q // (10 * scale) * scale + q % scale, q)
+    integers = integers.astype(np.float64).reshape(shape)
+    d = d.reshape(shape)
+    values = integers / _POW10[d]
+    return (names, inverse, values, lambda: integers[:, 1:] / _POW10[d[:, 1:] + 2],
+            int(d[:, 1:].max(initial=0)))
+
+
+def _float_cells(text, starts, ends, shape):
+    """:func:`_plain_block`'s numbers of a block whose cells are too long to be read from
+    their bytes: by ``float()``, cell by cell (the cells are known to be plain: digits and
+    at most one point). Returns (values, scaled, decimals) as it does, or None."""
+    cells = [text[i:j] for i, j in zip(starts.tolist(), ends.tolist())]
+    if _NOT_NUMBER.search(",".join(cells)) or any(cell.count(".") > 1 or cell == "."
+                                                  for cell in cells):
+        return None
+    values = np.fromiter(map(float, cells), dtype=np.float64, count=len(cells))
+    del cells[0::shape[1]]  # the value cells only (wavelengths are not divided)
+    text = ",".join(cells)
+    decimals = 0
+    while re.search(rf"\.[0-9]{{{decimals + 1}}}", text):
+        decimals += 1
+
+    def scaled():
+        shifted = (text.replace(",", "e-2,") + "e-2").split(",")
+        return np.fromiter(map(float, shifted), dtype=np.float64,
+                           count=len(shifted)).reshape(shape[0], shape[1] - 1)
+
+    return values.reshape(shape), scaled, decimals
+
+
+#: A character no number cell of a plain row holds.
+_NOT_NUMBER = re.compile(r"[^0-9.,]")
+
+
+def _block_names(b, block, name_start, name_end):
+    """The distinct names of a block (in order of first appearance) and each line's index
+    into them. Rows of one tissue usually follow each other: only the first row of each
+    run of equal names is looked at."""
+    lengths = name_end - name_start
+    width = int(lengths.max())
+    if not 0 < width <= _NAME_BYTES:  # very long names: by str.split, line by line
+        lines = [line.split(",", 1)[0] for line in block]
+        first = dict.fromkeys(lines)
+        code = {t: i for i, t in enumerate(first)}
+        return list(first), np.array([code[t] for t in lines], dtype=np.intp)
+    at = name_start[:, None] + np.arange(width)
+    fixed = np.where(np.arange(width) < lengths[:, None], b[np.minimum(at, b.size - 1)],
+                     np.uint8(0))
+    head = np.ones(len(block), dtype=bool)
+    head[1:] = np.any(fixed[1:] != fixed[:-1], axis=1)
+    heads = np.ascontiguousarray(fixed[head]).view(f"S{width}").ravel()
+    distinct, first, inverse = np.unique(heads, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    return ([distinct[k].decode("ascii") for k in order],
+            rank[inverse.ravel()][np.cumsum(head) - 1])
 
 
 def _parse_row(cells, header, name, lineno):

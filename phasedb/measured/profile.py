@@ -24,6 +24,7 @@ explicitly elsewhere, never here.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Mapping
 
@@ -36,7 +37,8 @@ from ..numerics import (DistributionMixin, as_float, as_result, as_rng, check_pr
                         check_size, lookup, one_minus_cos,
                         theta_from_one_minus_cos)
 
-__all__ = ["Profile", "CDF_INTERPOLATIONS", "SOURCES", "BinFractions", "PROFILE_INTERPRETATION"]
+__all__ = ["Profile", "ProfileTable", "CDF_INTERPOLATIONS", "SOURCES", "BinFractions",
+           "PROFILE_INTERPRETATION"]
 
 #: What the profiles of a database are and how phasedb uses them (docs/method.md section
 #: 2.1). Recorded in every database's provenance (``interpretation``), shown by
@@ -525,3 +527,100 @@ class Profile(DistributionMixin):
         )
 
     __hash__ = None
+
+
+@dataclass(frozen=True, eq=False)
+class ProfileTable:
+    """Many profiles on one angular grid with one provenance (one measurement file), held as
+    arrays: no object per profile until one is asked for.
+
+    A build groups, checks and fits rows of numbers; only a reader that wants
+    :class:`Profile` objects pays for them (:meth:`profiles`). Row ``k`` is the profile of
+    ``names[codes[k]]`` at ``wavelength_nm[k]``. The arrays are read-only.
+
+    Attributes
+    ----------
+    names : tuple of str
+        The distinct tissue names, in order of their first row.
+    codes : ndarray of intp, shape (n,)
+        Each row's index into ``names``.
+    wavelength_nm : ndarray, shape (n,)
+    theta_upper_deg : ndarray, shape (m,)
+        Upper bin edges in degrees, strictly increasing in (0, 180].
+    cumulative : ndarray, shape (n, m)
+        Valid cumulative profiles (non-decreasing from >= 0, last exactly 1).
+    source : str
+        As :class:`Profile` (:data:`SOURCES`), the same for every row.
+    provenance : mapping
+        As :class:`Profile`, the same for every row.
+    """
+
+    names: tuple
+    codes: np.ndarray
+    wavelength_nm: np.ndarray
+    theta_upper_deg: np.ndarray
+    cumulative: np.ndarray
+    source: str = "measured"
+    provenance: Mapping = None
+
+    def __post_init__(self):
+        n = len(self.codes)
+        for key in ("codes", "wavelength_nm", "theta_upper_deg", "cumulative"):
+            a = np.array(getattr(self, key), dtype=np.intp if key == "codes" else np.float64)
+            a.setflags(write=False)
+            object.__setattr__(self, key, a)
+        object.__setattr__(self, "names", tuple(self.names))
+        object.__setattr__(self, "provenance", MappingProxyType(dict(self.provenance or {})))
+        if (self.codes.shape != (n,) or self.wavelength_nm.shape != (n,)
+                or self.cumulative.shape != (n, self.theta_upper_deg.size)
+                or (n and not 0 <= self.codes.min() <= self.codes.max() < len(self.names))):
+            raise ParameterError(
+                f"a table of {n} rows needs {n} codes into its {len(self.names)} names, {n} "
+                f"wavelengths and {n} rows of {self.theta_upper_deg.size} bins, got shapes "
+                f"{self.codes.shape}, {self.wavelength_nm.shape} and {self.cumulative.shape}"
+            )
+
+    def __len__(self) -> int:
+        return len(self.codes)
+
+    @property
+    def tissues(self) -> list:
+        """Each row's tissue name, length n."""
+        return [self.names[c] for c in self.codes.tolist()]
+
+    def profiles(self) -> list:
+        """The rows as :class:`Profile` objects, in order (built in bulk, checked)."""
+        return Profile._rows(self.tissues, self.wavelength_nm, self.theta_upper_deg,
+                             self.cumulative, source=self.source, provenance=self.provenance)
+
+    @classmethod
+    def of_profiles(cls, profiles) -> list:
+        """Tables holding ``profiles`` in order: one per run of consecutive profiles that
+        share their angles, source and provenance (one per file read by
+        :func:`phasedb.measured.loader.load_csv`)."""
+        tables, run = [], []
+
+        def close():
+            if run:
+                first = run[0]
+                names = list(dict.fromkeys(p.tissue for p in run))
+                code = {t: i for i, t in enumerate(names)}
+                tables.append(cls(names, [code[p.tissue] for p in run],
+                                  [p.wavelength_nm for p in run], first.theta_upper_deg,
+                                  np.stack([p.cumulative for p in run]), first.source,
+                                  first.provenance))
+                run.clear()
+
+        for p in profiles:
+            if run and not (p.source == run[0].source and _same_grid(p, run[0])
+                            and (p.provenance is run[0].provenance
+                                 or dict(p.provenance) == dict(run[0].provenance))):
+                close()
+            run.append(p)
+        close()
+        return tables
+
+
+def _same_grid(p: Profile, q: Profile) -> bool:
+    return p.theta_upper_deg is q.theta_upper_deg or np.array_equal(p.theta_upper_deg,
+                                                                    q.theta_upper_deg)
