@@ -423,3 +423,97 @@ def test_build_reads_the_written_file_once_and_returns_what_it_verified(tmp_path
     for t in built.tissues:
         np.testing.assert_array_equal(built.wavelengths(t), again.wavelengths(t))
         assert built._record(t).models.keys() == again._record(t).models.keys()
+
+
+# -- the fit's PCA without importing scikit-learn ----------------------------------------
+@pytest.mark.parametrize("n, m, seed", [(2, 5, 0), (3, 13, 1), (40, 13, 2), (13, 40, 3),
+                                        (1000, 13, 4), (6, 6, 5)])
+def test_full_pca_equals_scikit_learns_bit_for_bit(n, m, seed):
+    from sklearn.decomposition import PCA
+
+    from phasedb.spectral.pca import _full_pca
+
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(n, m)) @ rng.normal(size=(m, m))
+    if seed == 5:
+        x[:, 3] = x[:, 2]  # rank-deficient: a zero singular value, its sign rule included
+    k = min(n - 1, m)
+    pca = PCA(n_components=k, svd_solver="full").fit(x)
+    mean, components, scores, variance, ratio = _full_pca(x, k)
+    for got, want in ((mean, pca.mean_), (components, pca.components_),
+                      (scores, pca.transform(x)), (variance, pca.explained_variance_),
+                      (ratio, pca.explained_variance_ratio_)):
+        assert got.dtype == want.dtype and got.shape == want.shape
+        assert got.tobytes() == want.tobytes()
+
+
+def test_a_build_does_not_import_scikit_learn(tmp_path):
+    """Its import takes longer than the fits of a hundred tissues."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from phasedb import PhaseDB; from phasedb.database.db import "
+            "shipped_data_files; PhaseDB.build(shipped_data_files(), out=sys.argv[1]); "
+            "print('sklearn' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code, str(tmp_path / "x.h5")],
+                          capture_output=True, text=True, check=True)
+    assert done.stdout.split() == ["False"]
+
+
+# -- tables of profiles ---------------------------------------------------------------------
+def test_csv_tables_hold_the_profiles_load_csv_returns(tmp_path):
+    from phasedb.measured.loader import load_csv, load_csv_table
+    from phasedb.measured.profile import ProfileTable
+
+    path = tmp_path / "t.csv"
+    path.write_text(HEADER + "\n" + "\n".join(ROWS + ["skin2,700,5,50,100"]) + "\n")
+    table = load_csv_table(path)
+    assert table.names == ("skin", "fat", "skin2") and table.codes.tolist() == [0, 0, 1, 2]
+    assert not table.cumulative.flags.writeable and len(table) == 4
+    _same_profiles(table.profiles(), load_csv(path))
+    (again,) = ProfileTable.of_profiles(load_csv(path))
+    for key in ("codes", "wavelength_nm", "theta_upper_deg", "cumulative"):
+        assert getattr(again, key).tobytes() == getattr(table, key).tobytes()
+    assert again.names == table.names and dict(again.provenance) == dict(table.provenance)
+
+
+def test_profile_tables_of_mixed_profiles_split_where_the_grid_or_provenance_changes():
+    from phasedb.measured.profile import ProfileTable
+
+    a = Profile("a", 500.0, [10.0, 20.0], [0.5, 1.0], provenance={"file": "x"})
+    b = Profile("b", 510.0, [10.0, 20.0], [0.25, 1.0], provenance={"file": "x"})
+    c = Profile("a", 520.0, [10.0, 30.0], [0.5, 1.0], provenance={"file": "x"})
+    d = Profile("a", 530.0, [10.0, 30.0], [0.5, 1.0], provenance={"file": "y"})
+    tables = ProfileTable.of_profiles([a, b, c, d])
+    assert [len(t) for t in tables] == [2, 1, 1]
+    assert [p for t in tables for p in t.profiles()] == [a, b, c, d]
+    with pytest.raises(ParameterError, match="a table of 2 rows"):
+        ProfileTable(("a",), [0, 1], [500.0, 510.0], [10.0], [[1.0], [1.0]])
+
+
+def test_long_number_cells_are_read_by_float_in_blocks(monkeypatch):
+    """Cells of more than 15 characters (more digits than a double holds exactly as an
+    integer) take float() cell by cell, to the same numbers."""
+    rows = ["skin,500.123456789012345,10.1234567890123456,60,100",
+            "skin,501,0.30000000000000004,60.00000000000000001,100.000000000000000",
+            "fat,500,1,2,99.96"]
+    text = HEADER + "\n" + "\n".join(rows) + "\n"
+    monkeypatch.setattr(loader, "_BLOCK_ROWS", 2)
+    assert _took_blocks(text)
+    _same_profiles(parse_csv(text), _row_by_row(text))
+    for bad in ("skin,600,10.1234567890123456.1,60,100", "skin,600,10.12345678901234567,6x,100"):
+        assert not _took_blocks(text + bad + "\n")
+
+
+def test_names_in_blocks_keep_their_first_appearance_order(monkeypatch):
+    rows = [f"{t},{500 + k},10,60,100" for k, t in enumerate(
+        ["b", "a", "a", "c", "b", "a" * 70, "c", "a" * 70, "d1", "d1"])]
+    text = HEADER + "\n" + "\n".join(rows) + "\n"
+    for block_rows in (1, 3, 8192):
+        monkeypatch.setattr(loader, "_BLOCK_ROWS", block_rows)
+        assert _took_blocks(text)
+        _same_profiles(parse_csv(text), _row_by_row(text))
+        table = loader.parse_csv_table(text)
+        assert table.names == ("b", "a", "c", "a" * 70, "d1")
+    for bad in ("a\0,700,10,60,100", "a.b,700,10,60,100", "é,700,10,60,100"):
+        assert not _took_blocks(text + bad + "\n")

@@ -317,7 +317,8 @@ def _plain_block(block, n_columns: int, max_digits: int):
         return None  # an empty cell, or one too long for the decimal context
     shape = (r, c - 1)
     if width > _EXACT_DIGITS:
-        return _float_cells(text, starts, ends, shape)
+        floats = _float_cells(text, starts, ends, shape)
+        return None if floats is None else (names, inverse) + floats
     # The number cells right-aligned in a (cells, width) table of bytes, '0' before a cell
     # (a row of a sliding window over the bytes: no index array per byte).
     padded = np.concatenate([np.full(width, 48, dtype=np.uint8), b])

@@ -194,12 +194,38 @@ def _check_n_components(n_components, k_max, n_wavelengths, n_bins):
 def _blas_threads():
     """threadpoolctl's controller of the BLAS libraries, found once per process: finding
     them walks every loaded library, which cost more than a 1000-row fit (a build fits one
-    model per tissue). scikit-learn's PCA is imported first, so that the BLAS it loads is
-    among them."""
-    from sklearn.decomposition import PCA  # noqa: F401
+    model per tissue). scipy.linalg is imported first, so that the BLAS of the fit's SVD
+    (:func:`_full_pca`) is among them."""
+    import scipy.linalg  # noqa: F401 (loads the BLAS of the fit's SVD)
     from threadpoolctl import ThreadpoolController
 
     return ThreadpoolController()
+
+
+def _full_pca(x: np.ndarray, k: int):
+    """scikit-learn's ``PCA(n_components=k, svd_solver="full").fit(x)`` and its
+    ``transform(x)``, by the same operations in the same order (so to the same bits; tested):
+    the mean, the components (k, m), the scores (n, k), the explained variance and its
+    ratio (k,). Computed here because importing scikit-learn takes longer than a build's
+    fits of a hundred tissues.
+
+    The SVD of the centred rows (LAPACK's gesdd through scipy), each right singular vector's
+    sign chosen so that its largest absolute entry is positive (scikit-learn's
+    ``svd_flip(u_based_decision=False)``), variances ``s**2 / (n - 1)``.
+    """
+    from scipy import linalg
+
+    mean = np.mean(x, axis=0)
+    centred = np.array(x, copy=True)
+    centred -= mean
+    _, s, vt = linalg.svd(centred, full_matrices=False)
+    variance = s ** 2 / (x.shape[0] - 1)
+    vt *= np.sign(vt[np.arange(vt.shape[0]), np.argmax(np.abs(vt), axis=1)])[:, None]
+    ratio = variance / np.sum(variance)
+    components = np.array(vt[:k], copy=True)
+    scores = x @ components.T
+    scores -= mean.reshape(1, -1) @ components.T
+    return mean, components, scores, variance[:k].copy(), ratio[:k].copy()
 
 
 def _float32_up(values) -> np.ndarray:
@@ -411,21 +437,18 @@ class SpectralPCA:
         ``w`` (n,) increasing, ``c`` (n, m) as :func:`check_training` returns them, ``x``
         their representation (n, m). Sets the fitted state only (no training errors).
         """
-        from sklearn.decomposition import PCA
-
         _, _, tol = self._check_params()
         n, m = c.shape
         k_max = min(n - 1, m)
         request = _check_n_components(self.n_components, k_max, n, m)
-        pca = PCA(n_components=k_max, svd_solver="full").fit(x)
-        scores = pca.transform(x)
+        mean, components, scores, variance, ratio = _full_pca(x, k_max)
         self._set_state(
             wavelengths_nm=w,
-            mean=pca.mean_,
-            components=pca.components_,
+            mean=mean,
+            components=components,
             scores=scores,
-            explained_variance=pca.explained_variance_,
-            explained_variance_ratio=pca.explained_variance_ratio_,
+            explained_variance=variance,
+            explained_variance_ratio=ratio,
         )
         k = request
         if request == "auto":
