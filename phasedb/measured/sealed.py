@@ -163,21 +163,25 @@ MAX_OBJECTS = 100_000
 MAX_ATTRIBUTES = 1_000
 
 
-def check_hard_links(group, damaged, *, max_objects: int = MAX_OBJECTS) -> None:
+def check_hard_links(group, damaged, *, max_objects: int = MAX_OBJECTS,
+                     storage: dict | None = None) -> None:
     """Refuse soft and external links, externally stored datasets, a group reached twice (a
     hard-link cycle or a shared group), more than ``max_objects`` objects or more than
     :data:`MAX_ATTRIBUTES` attributes on one object, anywhere under ``group``.
 
     ``damaged(why)`` builds the exception to raise. The walk is iterative (a deep crafted
-    tree cannot exhaust the stack) and counts links before opening them.
+    tree cannot exhaust the stack) and counts links before opening them. ``storage``, if
+    given, receives each dataset's bytes in the file by its path below ``group``
+    (``"a/b"``), from the objects the walk opens anyway (opening an HDF5 object costs more
+    than reading a small one).
     """
     import h5py
 
     seen = set()
-    todo = [group]
+    todo = [(group, "")]
     n = 0
     while todo:
-        g = todo.pop()
+        g, path = todo.pop()
         key = _address(g)
         if key in seen:
             raise damaged(f"{g.name} is reached by more than one link (phasedb files hold no "
@@ -193,11 +197,13 @@ def check_hard_links(group, damaged, *, max_objects: int = MAX_OBJECTS) -> None:
                 raise damaged(f"{g.name}/{name} is a {type(link).__name__}, phasedb files hold none")
             obj = g[name]
             if isinstance(obj, h5py.Group):
-                todo.append(obj)
+                todo.append((obj, f"{path}{name}/"))
             elif isinstance(obj, h5py.Dataset):
                 if obj.external:
                     raise damaged(f"{obj.name} is stored in an external file")
                 _check_attribute_count(obj, damaged)
+                if storage is not None:
+                    storage[path + name] = int(obj.id.get_storage_size())
 
 
 def _address(obj):

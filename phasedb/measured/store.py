@@ -527,7 +527,14 @@ def _read_verified(f, path, max_bytes) -> DatabaseContents:
             "attribute); pass a file written by 'phasedb build'"
         )
     version = check_version(f.attrs.get("layout_version"), READ_VERSIONS, damaged, newer)
-    check_hard_links(f, damaged)
+    sizes: dict[str, int] = {}
+    check_hard_links(f, damaged, storage=sizes)
+    stored: dict[str, int] = {}  # each tissue's dataset bytes
+    for key, size in sizes.items():
+        top, _, rest = key.partition("/")
+        if top == "tissues" and "/" in rest:
+            tissue = rest.partition("/")[0]
+            stored[tissue] = stored.get(tissue, 0) + size
     if "tissues" not in f or not isinstance(f["tissues"], h5py.Group):
         raise DatabaseError(f"{path} is damaged: no /tissues group; rebuild it with 'phasedb build'")
     tissues = {}
@@ -536,7 +543,7 @@ def _read_verified(f, path, max_bytes) -> DatabaseContents:
             raise damaged(f"/tissues/{name[:40]!r} is not a group")
         if not TISSUE_NAME_PATTERN.match(name):
             raise damaged(f"/tissues/{name[:40]!r} is not a tissue name")
-        tissues[name] = _read_tissue(g, name, path, max_bytes)
+        tissues[name] = _read_tissue(g, name, path, max_bytes, stored.get(name, 0))
     if not tissues:
         raise DatabaseError(f"{path} holds no tissues; rebuild it with 'phasedb build'")
     try:
@@ -548,7 +555,7 @@ def _read_verified(f, path, max_bytes) -> DatabaseContents:
     )
 
 
-def _read_tissue(g, name, path, max_bytes) -> TissueRecord:
+def _read_tissue(g, name, path, max_bytes, stored_bytes: int) -> TissueRecord:
     def damaged(why):
         return DatabaseError(
             f"{path} is damaged: tissue {name!r} {why}; rebuild it with 'phasedb build'"
@@ -600,18 +607,4 @@ def _read_tissue(g, name, path, max_bytes) -> TissueRecord:
             models[mname] = read_state(sub, max_bytes)
     if store == "model" and not models:
         raise damaged("is stored as a model but has no models group")
-    return TissueRecord(wl, th, cum, prov, models, store=store, stored_bytes=_storage_bytes(g))
-
-
-def _storage_bytes(group) -> int:
-    """Bytes the datasets under ``group`` occupy in the file (data only, no metadata)."""
-    h5py = _h5py()
-    total = 0
-
-    def visit(_, obj):
-        nonlocal total
-        if isinstance(obj, h5py.Dataset):
-            total += int(obj.id.get_storage_size())
-
-    group.visititems(visit)
-    return total
+    return TissueRecord(wl, th, cum, prov, models, store=store, stored_bytes=stored_bytes)

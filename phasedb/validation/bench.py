@@ -519,6 +519,25 @@ t0 = time.perf_counter()
 PhaseDB.build([sys.argv[1]], out=sys.argv[2])
 t = time.perf_counter() - t0
 print(t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, loadtxt)
+if sys.argv[3] == "1":  # the build's stages again, one by one, imports done: best of two
+    from pathlib import Path
+    from phasedb.database.build import build_contents
+    from phasedb.measured.loader import load_csv_table
+    from phasedb.measured.sealed import seal
+    from phasedb.measured.store import _write_h5, read_database
+    out = Path(sys.argv[2] + ".stages")
+    stages = {"read_csv": lambda: load_csv_table(sys.argv[1])}
+    stages["fit"] = lambda: build_contents([table])
+    stages["write"] = lambda: (_write_h5(out, contents), seal(out, "phasedb"))
+    stages["verify"] = lambda: read_database(out)
+    for name, fn in stages.items():
+        best = min(_timed(fn) for _ in range(2))
+        if name == "read_csv":
+            table = load_csv_table(sys.argv[1])
+        elif name == "fit":
+            contents = build_contents([table])
+        print(name, best)
+    out.unlink()
 """
 _TIMED = """
 import time
@@ -532,7 +551,9 @@ def _timed(fn):
 def _build_in_child(csv_path, out_path, *, loadtxt: bool = False):
     """Wall time (s) and peak resident memory (bytes) of ``PhaseDB.build`` in a fresh
     process; with ``loadtxt``, also the best of three ``numpy.loadtxt`` reads of the same
-    file in that process before it (s; else NaN)."""
+    file in that process before it (s; else NaN), and the build's stages timed one by one
+    after it (s, best of two: reading the CSV, grouping and fitting, writing and sealing,
+    reading the written file back to verify it)."""
     import os
     import subprocess
     import sys
@@ -543,7 +564,11 @@ def _build_in_child(csv_path, out_path, *, loadtxt: bool = False):
     done = subprocess.run([sys.executable, "-c", _TIMED + _BUILD_CHILD, str(csv_path),
                            str(out_path), "1" if loadtxt else "0"],
                           capture_output=True, text=True, env=env, check=True)
-    seconds, peak, read_s = done.stdout.split()
+    first, *stages = done.stdout.splitlines()
+    seconds, peak, read_s = first.split()
+    if loadtxt:
+        return float(seconds), int(peak), float(read_s), {
+            name: float(v) for name, v in (line.split() for line in stages)}
     return float(seconds), int(peak), float(read_s)
 
 
@@ -591,17 +616,22 @@ def _bench_build(quick: bool):
     with tempfile.TemporaryDirectory() as tmp:
         csv_path = Path(tmp) / "many.csv"
         synthetic_csv(csv_path, per, n_tissues=tissues)
-        seconds, peak, read_s = _build_in_child(csv_path, Path(tmp) / "many.h5", loadtxt=True)
+        seconds, peak, read_s, stages = _build_in_child(csv_path, Path(tmp) / "many.h5",
+                                                        loadtxt=True)
     ratio = seconds / read_s
     results["vs_loadtxt"] = {"tissues": tissues, "wavelengths": per, "bins": 13,
                              "build_s": seconds, "loadtxt_s": read_s, "ratio": ratio,
                              "fixed_s": base_s, "peak_bytes": peak,
-                             "target_ratio": BUILD_TARGET_VS_LOADTXT}
+                             "target_ratio": BUILD_TARGET_VS_LOADTXT,
+                             "stages_s": stages,
+                             "stages_vs_loadtxt": {k: v / read_s for k, v in stages.items()}}
     mark = "met" if ratio <= BUILD_TARGET_VS_LOADTXT else "NOT met"
     rows.append(f"{tissues} tissues x {per} wavelengths x 13 bins ({tissues * per} profiles): "
                 f"build {seconds:.2f} s, numpy.loadtxt of the same CSV {read_s:.2f} s (same "
                 f"process): {ratio:.1f}x [<= {BUILD_TARGET_VS_LOADTXT:g}x] {mark}; the fixed "
                 f"cost above is {base_s:.2f} s of it")
+    rows.append("  its stages after the imports, in loadtxt's units: " + ", ".join(
+        f"{k} {v:.2f} s ({v / read_s:.1f}x)" for k, v in stages.items()))
     return "\n".join(rows), results
 
 
