@@ -517,3 +517,31 @@ def test_names_in_blocks_keep_their_first_appearance_order(monkeypatch):
         assert table.names == ("b", "a", "c", "a" * 70, "d1")
     for bad in ("a\0,700,10,60,100", "a.b,700,10,60,100", "é,700,10,60,100"):
         assert not _took_blocks(text + bad + "\n")
+
+
+def test_read_whole_equals_reading_the_dataset_with_h5py():
+    """The low-level read a database's verification uses: the same value, type and shape as
+    ``ds[()]`` for every kind of dataset phasedb writes (and strings, which it hands on)."""
+    import io
+
+    import h5py
+
+    from phasedb.measured.sealed import read_whole
+
+    cases = {"scalar": np.float64(3.5), "int": np.int64(7), "empty": np.empty(0),
+             "empty2": np.empty((0, 3)), "matrix": np.arange(12.0).reshape(3, 4),
+             "big_endian": np.arange(5, dtype=">f8"), "f32": np.arange(4, dtype=np.float32),
+             "bool": np.array([True, False]), "bool_scalar": np.bool_(True), "text": "hello",
+             "u8": np.arange(3, dtype=np.uint8), "nan": np.array([np.nan, -np.inf, 0.0])}
+    with h5py.File(io.BytesIO(), "w") as f:
+        for key, value in cases.items():
+            f[key] = value
+        f.create_dataset("gzip", data=np.arange(1000.0), chunks=(1000,), compression="gzip",
+                         shuffle=True)
+        f.create_dataset("unwritten", shape=(3,), dtype="f8")
+        for key in f:
+            want, got = f[key][()], read_whole(f[key])
+            assert type(got) is type(want), key
+            assert np.asarray(got).dtype == np.asarray(want).dtype, key
+            assert np.asarray(got).shape == np.asarray(want).shape, key
+            assert np.asarray(got).tobytes() == np.asarray(want).tobytes(), key

@@ -11,12 +11,15 @@ increasing in (0, 180]); cells are the cumulative percentage of transmitted radi
 each edge, normalised to 100 at the last one. Every value is checked; the first problem found
 raises a :class:`~phasedb.errors.DataFileError` naming the file, the line, the column and
 the way out. Parsing is pure: the caller gives the text (:func:`parse_csv`) or the path
-(:func:`load_csv`).
+(:func:`load_csv`). :func:`load_csv_table` and :func:`parse_csv_table` give the same profiles
+as one :class:`~phasedb.measured.profile.ProfileTable` of arrays (what a build reads: no
+object per profile).
 
 Speed: a file whose rows are all plain (``name,number,...``, no spaces, signs, exponents or
-quotes: every generated file) is converted a block of rows at a time with whole-array checks
-(:func:`_plain_rows`); any other file, and every file with a problem, is read row by row,
-which gives the same profiles and is the one place that words the errors.
+quotes: every generated file) is converted a block of rows at a time from its bytes, with
+whole-array checks and exact integer arithmetic (:func:`_plain_rows`, :func:`_plain_block`);
+any other file, and every file with a problem, is read row by row, which gives the same
+profiles and is the one place that words the errors.
 """
 
 from __future__ import annotations

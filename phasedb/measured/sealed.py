@@ -35,7 +35,7 @@ import numpy as np
 from ..errors import DatabaseError
 
 __all__ = ["USERBLOCK_BYTES", "IN_MEMORY_BYTES", "MAX_OBJECTS", "MAX_ATTRIBUTES", "seal",
-           "open_sealed", "check_hard_links", "check_members", "read_array", "text_attr",
+           "open_sealed", "check_hard_links", "check_members", "read_array", "read_whole", "text_attr",
            "int_attr", "float_attr", "json_attr", "memory_budget", "check_version"]
 
 #: Size of the HDF5 user block holding the checksum header (a power of two >= 512).
@@ -324,7 +324,24 @@ def read_array(group, key, damaged, *, ndim: int, shape=None, kind="f", max_byte
         )
     if ds.dtype.kind not in kind and not (kind == "O" and h5py.check_string_dtype(ds.dtype)):
         raise damaged(f"dataset {key!r} has type {ds.dtype}")
-    return ds[()]
+    return read_whole(ds)
+
+
+def read_whole(ds):
+    """``ds[()]``, the same value and type, for a numeric dataset through h5py's low-level
+    read (a third of the time of ``ds[()]``, which asks the file for its shape, type and
+    layout again on each read; a database holds a dozen small datasets per tissue).
+    Other datasets (strings, compounds) are read by ``ds[()]``."""
+    import h5py
+
+    dsid = ds.id
+    dtype = dsid.dtype
+    if dtype.kind not in "fiub" or dtype.subdtype is not None or dtype.fields is not None:
+        return ds[()]
+    out = np.empty(dsid.shape, dtype=dtype)
+    if out.size:
+        dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
+    return out[()] if out.ndim == 0 else out
 
 
 def memory_budget(file_bytes: int) -> int:

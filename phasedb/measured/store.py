@@ -46,7 +46,8 @@ import numpy as np
 from ..errors import DatabaseError, OutputError
 from .inputs import path_argument
 from .loader import TISSUE_NAME_PATTERN
-from .sealed import USERBLOCK_BYTES, check_hard_links, check_version, memory_budget, open_sealed, read_array, seal
+from .sealed import (USERBLOCK_BYTES, check_hard_links, check_version, memory_budget, open_sealed,
+                     read_array, read_whole, seal)
 
 __all__ = [
     "LAYOUT_VERSION",
@@ -248,7 +249,7 @@ def read_state(group, max_bytes: int | None = None) -> dict:
         elif isinstance(obj, h5py.Dataset):
             if max_bytes is not None and obj.size * obj.dtype.itemsize > max_bytes:
                 raise ValueError(f"dataset {obj.name} claims shape {obj.shape}, beyond the file's size")
-            state[key] = obj[()]
+            state[key] = read_whole(obj)
         else:
             raise ValueError(f"{group.name}/{key} is neither a group nor a dataset")
     state.update(read_attrs(group))

@@ -607,11 +607,15 @@ def _bench_build(quick: bool):
                         f"{extra / 1e6:9.1f} {extra / n:14.0f} {csv_bytes / 1e6:7.2f} "
                         f"{h5_bytes / 1e6:8.2f}")
     first, last = sizes[0], sizes[-1]
-    growth = ((results["profiles"][last]["seconds"] - base_s)
-              / max(results["profiles"][first]["seconds"] - base_s, 1e-9))
+    beyond = results["profiles"][first]["seconds"] - base_s
+    # On a busy machine the smallest build can take less than the 10-profile one: then
+    # its time beyond the fixed cost is noise, and no growth factor is stated.
+    growth = (results["profiles"][last]["seconds"] - base_s) / beyond if beyond > 0.05 else None
     results["time_growth"] = {"profiles_ratio": last / first, "time_ratio": growth}
     rows.append(f"time beyond the fixed cost grows {growth:.0f}x for {last // first}x the "
-                "profiles (linear: the same factor)")
+                "profiles (linear: the same factor)" if growth is not None else
+                f"time beyond the fixed cost: {first} profiles within the fixed cost's noise "
+                f"({beyond:+.2f} s), no growth factor")
     tissues, per = (4, 50) if quick else BUILD_VS_LOADTXT
     with tempfile.TemporaryDirectory() as tmp:
         csv_path = Path(tmp) / "many.csv"
