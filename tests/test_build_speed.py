@@ -545,3 +545,43 @@ def test_read_whole_equals_reading_the_dataset_with_h5py():
             assert np.asarray(got).dtype == np.asarray(want).dtype, key
             assert np.asarray(got).shape == np.asarray(want).shape, key
             assert np.asarray(got).tobytes() == np.asarray(want).tobytes(), key
+
+
+# -- memory bounded by the chunked paths -------------------------------------------------
+@pytest.mark.parametrize("store", ["both", "model"])
+def test_a_chunked_build_never_reads_more_than_a_chunk_of_rows(tmp_path, monkeypatch, store):
+    """Out of core (``chunk_rows``) the rows of a dense file are read, fitted and written
+    a chunk at a time: no read of the whole tissue, whatever is stored. (A model-only
+    tissue's storage check reads blocks of SpectralPCA._STORAGE_ROWS, 4096 rows, whatever
+    ``chunk_rows`` is: a bound of its own, set to the chunk here.)"""
+    import h5py
+
+    from phasedb import PhaseDB
+    from phasedb.measured import dense
+
+    w, c = _spectrum(60, 9, 12)
+    path = tmp_path / "dense.h5"
+    with h5py.File(path, "w") as f:
+        g = f.create_group("tissues/tissue")
+        g["wavelength_nm"], g["theta_upper_deg"], g["cumulative"] = w, 5.0 * np.arange(1, 10), c
+    monkeypatch.setattr(SpectralPCA, "_STORAGE_ROWS", 8)
+    reads = []
+    real = dense.DenseTissue.read
+    monkeypatch.setattr(dense.DenseTissue, "read",
+                        lambda self, a, b: reads.append(b - a) or real(self, a, b))
+    db = PhaseDB.build([], hdf5_files=[path], out=tmp_path / "x.h5", store=store,
+                       chunk_rows=8, tolerance_pct=0.5)
+    assert reads and max(reads) <= 8 and sum(reads) >= 2 * 60
+    np.testing.assert_array_equal(db.wavelengths("tissue"), w)
+
+
+def test_the_csv_block_reader_holds_one_block_of_rows_at_a_time(monkeypatch):
+    """The temporaries of the block reader grow with _BLOCK_ROWS, not with the file."""
+    seen = []
+    real = loader._plain_block
+    monkeypatch.setattr(loader, "_plain_block",
+                        lambda block, *a: seen.append(len(block)) or real(block, *a))
+    monkeypatch.setattr(loader, "_BLOCK_ROWS", 4)
+    text = HEADER + "\n" + "\n".join(f"skin,{500 + k},10,60,100" for k in range(10)) + "\n"
+    assert len(parse_csv(text)) == 10
+    assert seen == [4, 4, 2]
