@@ -585,3 +585,31 @@ def test_the_csv_block_reader_holds_one_block_of_rows_at_a_time(monkeypatch):
     text = HEADER + "\n" + "\n".join(f"skin,{500 + k},10,60,100" for k in range(10)) + "\n"
     assert len(parse_csv(text)) == 10
     assert seen == [4, 4, 2]
+
+
+@pytest.mark.parametrize("data", ["shipped", "synthetic"])
+def test_a_build_from_blocks_writes_the_file_a_row_by_row_build_writes(tmp_path, data):
+    """End to end: the block reader and tables against the row reader and Profile objects
+    (each file's Profiles gathered into a table again), the two files byte for byte."""
+    from phasedb import PhaseDB
+    from phasedb.database import db as db_module
+    from phasedb.measured.loader import load_csv
+    from phasedb.measured.profile import ProfileTable
+    from phasedb.validation.bench import synthetic_csv
+
+    def via_profiles(path, **kw):
+        (table,) = ProfileTable.of_profiles(load_csv(path, **kw))
+        return table
+
+    if data == "shipped":
+        files = db_module.shipped_data_files()
+    else:
+        files = [tmp_path / "s.csv"]
+        synthetic_csv(files[0], 40, n_tissues=3)
+    fast = PhaseDB.build(files, out=tmp_path / "fast.h5")
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(loader, "_plain_rows", lambda *a, **k: None)
+        m.setattr(db_module, "load_csv_table", via_profiles)
+        slow = PhaseDB.build(files, out=tmp_path / "slow.h5")
+    assert (tmp_path / "fast.h5").read_bytes() == (tmp_path / "slow.h5").read_bytes()
+    assert fast.tissues == slow.tissues
