@@ -423,3 +423,193 @@ def test_build_reads_the_written_file_once_and_returns_what_it_verified(tmp_path
     for t in built.tissues:
         np.testing.assert_array_equal(built.wavelengths(t), again.wavelengths(t))
         assert built._record(t).models.keys() == again._record(t).models.keys()
+
+
+# -- the fit's PCA without importing scikit-learn ----------------------------------------
+@pytest.mark.parametrize("n, m, seed", [(2, 5, 0), (3, 13, 1), (40, 13, 2), (13, 40, 3),
+                                        (1000, 13, 4), (6, 6, 5)])
+def test_full_pca_equals_scikit_learns_bit_for_bit(n, m, seed):
+    from sklearn.decomposition import PCA
+
+    from phasedb.spectral.pca import _full_pca
+
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(n, m)) @ rng.normal(size=(m, m))
+    if seed == 5:
+        x[:, 3] = x[:, 2]  # rank-deficient: a zero singular value, its sign rule included
+    k = min(n - 1, m)
+    pca = PCA(n_components=k, svd_solver="full").fit(x)
+    mean, components, scores, variance, ratio = _full_pca(x, k)
+    for got, want in ((mean, pca.mean_), (components, pca.components_),
+                      (scores, pca.transform(x)), (variance, pca.explained_variance_),
+                      (ratio, pca.explained_variance_ratio_)):
+        assert got.dtype == want.dtype and got.shape == want.shape
+        assert got.tobytes() == want.tobytes()
+
+
+def test_a_build_does_not_import_scikit_learn(tmp_path):
+    """Its import takes longer than the fits of a hundred tissues."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from phasedb import PhaseDB; from phasedb.database.db import "
+            "shipped_data_files; PhaseDB.build(shipped_data_files(), out=sys.argv[1]); "
+            "print('sklearn' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code, str(tmp_path / "x.h5")],
+                          capture_output=True, text=True, check=True)
+    assert done.stdout.split() == ["False"]
+
+
+# -- tables of profiles ---------------------------------------------------------------------
+def test_csv_tables_hold_the_profiles_load_csv_returns(tmp_path):
+    from phasedb.measured.loader import load_csv, load_csv_table
+    from phasedb.measured.profile import ProfileTable
+
+    path = tmp_path / "t.csv"
+    path.write_text(HEADER + "\n" + "\n".join(ROWS + ["skin2,700,5,50,100"]) + "\n")
+    table = load_csv_table(path)
+    assert table.names == ("skin", "fat", "skin2") and table.codes.tolist() == [0, 0, 1, 2]
+    assert not table.cumulative.flags.writeable and len(table) == 4
+    _same_profiles(table.profiles(), load_csv(path))
+    (again,) = ProfileTable.of_profiles(load_csv(path))
+    for key in ("codes", "wavelength_nm", "theta_upper_deg", "cumulative"):
+        assert getattr(again, key).tobytes() == getattr(table, key).tobytes()
+    assert again.names == table.names and dict(again.provenance) == dict(table.provenance)
+
+
+def test_profile_tables_of_mixed_profiles_split_where_the_grid_or_provenance_changes():
+    from phasedb.measured.profile import ProfileTable
+
+    a = Profile("a", 500.0, [10.0, 20.0], [0.5, 1.0], provenance={"file": "x"})
+    b = Profile("b", 510.0, [10.0, 20.0], [0.25, 1.0], provenance={"file": "x"})
+    c = Profile("a", 520.0, [10.0, 30.0], [0.5, 1.0], provenance={"file": "x"})
+    d = Profile("a", 530.0, [10.0, 30.0], [0.5, 1.0], provenance={"file": "y"})
+    tables = ProfileTable.of_profiles([a, b, c, d])
+    assert [len(t) for t in tables] == [2, 1, 1]
+    assert [p for t in tables for p in t.profiles()] == [a, b, c, d]
+    with pytest.raises(ParameterError, match="a table of 2 rows"):
+        ProfileTable(("a",), [0, 1], [500.0, 510.0], [10.0], [[1.0], [1.0]])
+
+
+def test_long_number_cells_are_read_by_float_in_blocks(monkeypatch):
+    """Cells of more than 15 characters (more digits than a double holds exactly as an
+    integer) take float() cell by cell, to the same numbers."""
+    rows = ["skin,500.123456789012345,10.1234567890123456,60,100",
+            "skin,501,0.30000000000000004,60.00000000000000001,100.000000000000000",
+            "fat,500,1,2,99.96"]
+    text = HEADER + "\n" + "\n".join(rows) + "\n"
+    monkeypatch.setattr(loader, "_BLOCK_ROWS", 2)
+    assert _took_blocks(text)
+    _same_profiles(parse_csv(text), _row_by_row(text))
+    for bad in ("skin,600,10.1234567890123456.1,60,100", "skin,600,10.12345678901234567,6x,100"):
+        assert not _took_blocks(text + bad + "\n")
+
+
+def test_names_in_blocks_keep_their_first_appearance_order(monkeypatch):
+    rows = [f"{t},{500 + k},10,60,100" for k, t in enumerate(
+        ["b", "a", "a", "c", "b", "a" * 70, "c", "a" * 70, "d1", "d1"])]
+    text = HEADER + "\n" + "\n".join(rows) + "\n"
+    for block_rows in (1, 3, 8192):
+        monkeypatch.setattr(loader, "_BLOCK_ROWS", block_rows)
+        assert _took_blocks(text)
+        _same_profiles(parse_csv(text), _row_by_row(text))
+        table = loader.parse_csv_table(text)
+        assert table.names == ("b", "a", "c", "a" * 70, "d1")
+    for bad in ("a\0,700,10,60,100", "a.b,700,10,60,100", "é,700,10,60,100"):
+        assert not _took_blocks(text + bad + "\n")
+
+
+def test_read_whole_equals_reading_the_dataset_with_h5py():
+    """The low-level read a database's verification uses: the same value, type and shape as
+    ``ds[()]`` for every kind of dataset phasedb writes (and strings, which it hands on)."""
+    import io
+
+    import h5py
+
+    from phasedb.measured.sealed import read_whole
+
+    cases = {"scalar": np.float64(3.5), "int": np.int64(7), "empty": np.empty(0),
+             "empty2": np.empty((0, 3)), "matrix": np.arange(12.0).reshape(3, 4),
+             "big_endian": np.arange(5, dtype=">f8"), "f32": np.arange(4, dtype=np.float32),
+             "bool": np.array([True, False]), "bool_scalar": np.bool_(True), "text": "hello",
+             "u8": np.arange(3, dtype=np.uint8), "nan": np.array([np.nan, -np.inf, 0.0])}
+    with h5py.File(io.BytesIO(), "w") as f:
+        for key, value in cases.items():
+            f[key] = value
+        f.create_dataset("gzip", data=np.arange(1000.0), chunks=(1000,), compression="gzip",
+                         shuffle=True)
+        f.create_dataset("unwritten", shape=(3,), dtype="f8")
+        for key in f:
+            want, got = f[key][()], read_whole(f[key])
+            assert type(got) is type(want), key
+            assert np.asarray(got).dtype == np.asarray(want).dtype, key
+            assert np.asarray(got).shape == np.asarray(want).shape, key
+            assert np.asarray(got).tobytes() == np.asarray(want).tobytes(), key
+
+
+# -- memory bounded by the chunked paths -------------------------------------------------
+@pytest.mark.parametrize("store", ["both", "model"])
+def test_a_chunked_build_never_reads_more_than_a_chunk_of_rows(tmp_path, monkeypatch, store):
+    """Out of core (``chunk_rows``) the rows of a dense file are read, fitted and written
+    a chunk at a time: no read of the whole tissue, whatever is stored. (A model-only
+    tissue's storage check reads blocks of SpectralPCA._STORAGE_ROWS, 4096 rows, whatever
+    ``chunk_rows`` is: a bound of its own, set to the chunk here.)"""
+    import h5py
+
+    from phasedb import PhaseDB
+    from phasedb.measured import dense
+
+    w, c = _spectrum(60, 9, 12)
+    path = tmp_path / "dense.h5"
+    with h5py.File(path, "w") as f:
+        g = f.create_group("tissues/tissue")
+        g["wavelength_nm"], g["theta_upper_deg"], g["cumulative"] = w, 5.0 * np.arange(1, 10), c
+    monkeypatch.setattr(SpectralPCA, "_STORAGE_ROWS", 8)
+    reads = []
+    real = dense.DenseTissue.read
+    monkeypatch.setattr(dense.DenseTissue, "read",
+                        lambda self, a, b: reads.append(b - a) or real(self, a, b))
+    db = PhaseDB.build([], hdf5_files=[path], out=tmp_path / "x.h5", store=store,
+                       chunk_rows=8, tolerance_pct=0.5)
+    assert reads and max(reads) <= 8 and sum(reads) >= 2 * 60
+    np.testing.assert_array_equal(db.wavelengths("tissue"), w)
+
+
+def test_the_csv_block_reader_holds_one_block_of_rows_at_a_time(monkeypatch):
+    """The temporaries of the block reader grow with _BLOCK_ROWS, not with the file."""
+    seen = []
+    real = loader._plain_block
+    monkeypatch.setattr(loader, "_plain_block",
+                        lambda block, *a: seen.append(len(block)) or real(block, *a))
+    monkeypatch.setattr(loader, "_BLOCK_ROWS", 4)
+    text = HEADER + "\n" + "\n".join(f"skin,{500 + k},10,60,100" for k in range(10)) + "\n"
+    assert len(parse_csv(text)) == 10
+    assert seen == [4, 4, 2]
+
+
+@pytest.mark.parametrize("data", ["shipped", "synthetic"])
+def test_a_build_from_blocks_writes_the_file_a_row_by_row_build_writes(tmp_path, data):
+    """End to end: the block reader and tables against the row reader and Profile objects
+    (each file's Profiles gathered into a table again), the two files byte for byte."""
+    from phasedb import PhaseDB
+    from phasedb.database import db as db_module
+    from phasedb.measured.loader import load_csv
+    from phasedb.measured.profile import ProfileTable
+    from phasedb.validation.bench import synthetic_csv
+
+    def via_profiles(path, **kw):
+        (table,) = ProfileTable.of_profiles(load_csv(path, **kw))
+        return table
+
+    if data == "shipped":
+        files = db_module.shipped_data_files()
+    else:
+        files = [tmp_path / "s.csv"]
+        synthetic_csv(files[0], 40, n_tissues=3)
+    fast = PhaseDB.build(files, out=tmp_path / "fast.h5")
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(loader, "_plain_rows", lambda *a, **k: None)
+        m.setattr(db_module, "load_csv_table", via_profiles)
+        slow = PhaseDB.build(files, out=tmp_path / "slow.h5")
+    assert (tmp_path / "fast.h5").read_bytes() == (tmp_path / "slow.h5").read_bytes()
+    assert fast.tissues == slow.tissues

@@ -35,7 +35,7 @@ import numpy as np
 from ..errors import DatabaseError
 
 __all__ = ["USERBLOCK_BYTES", "IN_MEMORY_BYTES", "MAX_OBJECTS", "MAX_ATTRIBUTES", "seal",
-           "open_sealed", "check_hard_links", "check_members", "read_array", "text_attr",
+           "open_sealed", "check_hard_links", "check_members", "read_array", "read_whole", "text_attr",
            "int_attr", "float_attr", "json_attr", "memory_budget", "check_version"]
 
 #: Size of the HDF5 user block holding the checksum header (a power of two >= 512).
@@ -163,21 +163,25 @@ MAX_OBJECTS = 100_000
 MAX_ATTRIBUTES = 1_000
 
 
-def check_hard_links(group, damaged, *, max_objects: int = MAX_OBJECTS) -> None:
+def check_hard_links(group, damaged, *, max_objects: int = MAX_OBJECTS,
+                     storage: dict | None = None) -> None:
     """Refuse soft and external links, externally stored datasets, a group reached twice (a
     hard-link cycle or a shared group), more than ``max_objects`` objects or more than
     :data:`MAX_ATTRIBUTES` attributes on one object, anywhere under ``group``.
 
     ``damaged(why)`` builds the exception to raise. The walk is iterative (a deep crafted
-    tree cannot exhaust the stack) and counts links before opening them.
+    tree cannot exhaust the stack) and counts links before opening them. ``storage``, if
+    given, receives each dataset's bytes in the file by its path below ``group``
+    (``"a/b"``), from the objects the walk opens anyway (opening an HDF5 object costs more
+    than reading a small one).
     """
     import h5py
 
     seen = set()
-    todo = [group]
+    todo = [(group, "")]
     n = 0
     while todo:
-        g = todo.pop()
+        g, path = todo.pop()
         key = _address(g)
         if key in seen:
             raise damaged(f"{g.name} is reached by more than one link (phasedb files hold no "
@@ -193,11 +197,13 @@ def check_hard_links(group, damaged, *, max_objects: int = MAX_OBJECTS) -> None:
                 raise damaged(f"{g.name}/{name} is a {type(link).__name__}, phasedb files hold none")
             obj = g[name]
             if isinstance(obj, h5py.Group):
-                todo.append(obj)
+                todo.append((obj, f"{path}{name}/"))
             elif isinstance(obj, h5py.Dataset):
                 if obj.external:
                     raise damaged(f"{obj.name} is stored in an external file")
                 _check_attribute_count(obj, damaged)
+                if storage is not None:
+                    storage[path + name] = int(obj.id.get_storage_size())
 
 
 def _address(obj):
@@ -318,7 +324,24 @@ def read_array(group, key, damaged, *, ndim: int, shape=None, kind="f", max_byte
         )
     if ds.dtype.kind not in kind and not (kind == "O" and h5py.check_string_dtype(ds.dtype)):
         raise damaged(f"dataset {key!r} has type {ds.dtype}")
-    return ds[()]
+    return read_whole(ds)
+
+
+def read_whole(ds):
+    """``ds[()]``, the same value and type, for a numeric dataset through h5py's low-level
+    read (a third of the time of ``ds[()]``, which asks the file for its shape, type and
+    layout again on each read; a database holds a dozen small datasets per tissue).
+    Other datasets (strings, compounds) are read by ``ds[()]``."""
+    import h5py
+
+    dsid = ds.id
+    dtype = dsid.dtype
+    if dtype.kind not in "fiub" or dtype.subdtype is not None or dtype.fields is not None:
+        return ds[()]
+    out = np.empty(dsid.shape, dtype=dtype)
+    if out.size:
+        dsid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
+    return out[()] if out.ndim == 0 else out
 
 
 def memory_budget(file_bytes: int) -> int:
