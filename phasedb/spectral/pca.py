@@ -223,7 +223,8 @@ def _full_pca(x: np.ndarray, k: int):
     _, s, vt = linalg.svd(centred, full_matrices=False)
     variance = s ** 2 / (x.shape[0] - 1)
     vt *= np.sign(vt[np.arange(vt.shape[0]), np.argmax(np.abs(vt), axis=1)])[:, None]
-    ratio = variance / np.sum(variance)
+    with np.errstate(invalid="ignore", divide="ignore"):  # identical rows: NaN, as scikit-learn
+        ratio = variance / np.sum(variance)
     components = np.array(vt[:k], copy=True)
     scores = x @ components.T
     scores -= mean.reshape(1, -1) @ components.T
