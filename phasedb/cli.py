@@ -1124,7 +1124,8 @@ def _add_report(sub):
                    "(default 100000; Experiment 2 uses 10x)")
     p.add_argument("--seed", metavar="S", type=_count_arg("--seed"), default=None, help="seed of every random draw")
     p.add_argument("--quick", action="store_true",
-                   help="small sizes and no figures (their captions kept), for tests (about half a minute)")
+                   help="small sizes, fewer cases and no figures (their captions kept), for tests "
+                   "and a first look; its text says what it shortened")
     p.add_argument("--figures", action="store_true", help="draw the figures in a --quick run too")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 

@@ -172,3 +172,25 @@ def test_cli_fit_all_is_a_json_list_of_every_tissue_wavelength_and_metric(capsys
 def test_cli_fit_user_errors(capsys, argv, fragment):
     code, out, err = run(capsys, *argv)
     assert code == 2 and out == "" and fragment in err and len(err.strip().splitlines()) == 1
+
+
+def test_fit_hg_cache_returns_the_uncached_fit():
+    """fit_hg remembers fits by the profile's numbers: a second fit of equal numbers is the
+    same fit, and a changed profile is fitted afresh."""
+    from phasedb.measured.profile import Profile
+    from phasedb.phase.fit import _fit_g, fit_hg, hg_bin_fractions
+
+    deg = np.array([10.0, 30.0, 60.0])
+    cum = hg_bin_fractions(0.7, np.radians(deg)).cumsum().round(12).clip(0, 1)
+    p = Profile("demo", 500.0, deg, cum)
+    q = Profile("other", 510.0, deg, cum)
+    r1, r2 = fit_hg(p), fit_hg(q)
+    assert (r1.g, r1.error, r1.nfev) == (r2.g, r2.error, r2.nfev)
+    assert (r2.tissue, r2.wavelength_nm) == ("other", 510.0)  # the profile's own labels
+    theta = np.asarray(p.theta_upper, dtype=np.float64)
+    f = 100.0 * np.asarray(p.bin_fractions(), dtype=np.float64)
+    fresh = _fit_g.__wrapped__("rms", theta.tobytes(), f.tobytes(),
+                               float(np.clip(p.mean_cosine, -0.99, 0.99)))
+    assert fresh == (r1.g, r1.error, r1.success, r1.message, r1.nfev)
+    cum2 = hg_bin_fractions(0.6, np.radians(deg)).cumsum().round(12).clip(0, 1)
+    assert abs(fit_hg(Profile("demo", 500.0, deg, cum2)).g - 0.6) < 1e-6

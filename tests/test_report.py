@@ -198,7 +198,8 @@ def test_families_table_matches_results_and_stands_on_its_numbers(report):
     heading = "## Beyond HG: analytic families fitted to every profile"
     rows = _table_rows(md, heading)
     fam = res["families"]
-    assert len(rows) == len(fam["fits"]) >= 9 * 6
+    assert len(rows) == len(fam["fits"]) == 4 * 6  # quick: the 4 experiment cases, 6 families
+    assert "not all 9 measured profiles; the full report fits every one" in md
     for row, f in zip(rows, fam["fits"]):
         assert row[1] == f["family"] and row[2] == f"{f['error']['rms']:.3f}"
         assert row[6] == f"{f['gamma']:.3f}"
@@ -225,3 +226,38 @@ def test_multiple_scattering_section_covers_every_profile(report):
     assert "The optical thickness of the measured samples is not in the data" in md
     two = ms["two_layer"]
     assert set(two) >= {"diffuse_reflectance", "transmittance"}
+
+
+def test_undrawn_figures_are_never_made(tmp_path, monkeypatch):
+    """Without figures no matplotlib figure is built at all (laying them out was most of a
+    quick run's time), and each caption stays, as text, with its computed numbers."""
+    import matplotlib.figure
+
+    made = []
+    init = matplotlib.figure.Figure.__init__
+
+    def counting(self, *a, **kw):
+        made.append(1)
+        init(self, *a, **kw)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "__init__", counting)
+    res = write_report(tmp_path, quick=True, figures=False, progress=False,
+                       sections=("data", "experiment1", "experiment2", "spectral"))
+    md = (tmp_path / "index.md").read_text()
+    assert made == [] and res["figures"] == [] and not list(tmp_path.glob("*.png"))
+    for name in ("cumulative", "btdf", "btdf_polar", "wavelength_sweep", "loo"):
+        assert f"*Figure `{name}` not drawn in this run: " in md
+    hg = [e["relative_error_max_pct"] for e in res["experiment2"] if e["kind"] == "hg"]
+    assert f"HG's {min(hg):.1f} to {max(hg):.1f} %" in md.split("`btdf` not drawn", 1)[1]
+
+
+def test_quick_report_says_what_it_left_out(report):
+    """A quick run names what it shortened: the Mie truth, the families' profiles, and the
+    photon counts it ran (each number as results.json holds it)."""
+    _, md, res = report
+    assert res["quick"] is True
+    assert "Not computed: the Mie truth (left out of a quick run; the full report computes it)" in md
+    assert "mie" not in res["samplers"]["truths"] and "65536" not in str(res["samplers"]["sizes"])
+    photons = res["transport_validation"]["photons"]
+    assert f"{photons:.0e} photons per run" in md
+    assert "(quick run: small sizes)" in md

@@ -99,3 +99,15 @@ def test_transport_hg_fit_truncated_is_the_fit_cut_at_the_last_measured_angle(db
     assert out["hg-fit-truncated"]["diffuse_reflectance"] == 0.0  # one event never goes back
     assert out["hg-fit"]["diffuse_reflectance"] > 0.0
     assert np.asarray(out["hg-fit"]["transmittance_by_angle"]["fraction"])[-1] > 0.0
+
+
+def test_table_is_sized_once_per_parameters():
+    """Every TruncatedHG of one (g, theta_max) shares one sized table (each transport run
+    packs its phases anew), and other parameters get their own, within tolerance."""
+    from phasedb.phase.truncated import TABLE_TOLERANCE, TruncatedHG
+
+    a, b = TruncatedHG(0.83, np.radians(62.5)), TruncatedHG(0.83, np.radians(62.5))
+    c = TruncatedHG(0.84, np.radians(62.5))
+    assert a.table() is b.table() and a.table() is not c.table()
+    for d in (a, c):
+        assert d.table().cdf_error(d) <= TABLE_TOLERANCE

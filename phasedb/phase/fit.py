@@ -12,6 +12,7 @@ several starting points.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Callable, Mapping
@@ -125,6 +126,36 @@ class FitResult:
         }
 
 
+@functools.lru_cache(maxsize=1024)
+def _fit_g(metric: str, theta_bytes: bytes, f_bytes: bytes, x0: float):
+    """``(g, error, success, message)`` of :func:`fit_hg` on bin upper edges ``theta``
+    (radians) and measured fractions ``f`` (percent), both as float64 bytes. Cached: the
+    report's sections and the transport's phase resolver fit the same profiles again and
+    again, and a fit is hundreds of evaluations."""
+    from scipy.optimize import minimize
+
+    fn = FIT_METRICS[metric]
+    theta = np.frombuffer(theta_bytes, dtype=np.float64)
+    f = np.frombuffer(f_bytes, dtype=np.float64)
+
+    def objective(x):
+        g = float(np.clip(x[0], -1.0, 1.0))
+        fg = 100.0 * hg_bin_fractions(g, theta)
+        if not np.all(np.isfinite(fg)):
+            return np.inf
+        return fn(f, fg)
+
+    res = minimize(
+        objective,
+        [x0],
+        method="Nelder-Mead",
+        bounds=[(-1.0, 1.0)],
+        options={"xatol": 1e-10, "fatol": 1e-12, "maxiter": 2000},
+    )
+    g = float(np.clip(res.x[0], -1.0, 1.0))
+    return g, float(objective([g])), bool(res.success), str(res.message), int(res.nfev)
+
+
 def fit_hg(profile, metric: str = "rms", *, x0: float | None = None) -> FitResult:
     """Fit HG's g to a measured profile as docs/method.md section 4 states it.
 
@@ -160,45 +191,27 @@ def fit_hg(profile, metric: str = "rms", *, x0: float | None = None) -> FitResul
     >>> round(fit_hg(p).g, 6)
     0.5
     """
-    from scipy.optimize import minimize
-
-    try:
-        fn = FIT_METRICS[metric]
-    except (KeyError, TypeError):
-        raise unknown_name_error("fit metric", metric, FIT_METRICS) from None
+    if not isinstance(metric, str) or metric not in FIT_METRICS:
+        raise unknown_name_error("fit metric", metric, FIT_METRICS)
     if not (hasattr(profile, "theta_upper") and callable(getattr(profile, "bin_fractions", None))):
         raise ParameterTypeError(
             f"profile must be a Profile (from PhaseDB.profile or Profile(...)), got {profile!r:.60}"
         )
     theta = np.asarray(profile.theta_upper, dtype=np.float64)
     f = _measured_pct(profile, metric)
-
-    def objective(x):
-        g = float(np.clip(x[0], -1.0, 1.0))
-        fg = 100.0 * hg_bin_fractions(g, theta)
-        if not np.all(np.isfinite(fg)):
-            return np.inf
-        return fn(f, fg)
-
     if x0 is None:
         x0 = float(np.clip(profile.mean_cosine, -0.99, 0.99))
-    res = minimize(
-        objective,
-        [x0],
-        method="Nelder-Mead",
-        bounds=[(-1.0, 1.0)],
-        options={"xatol": 1e-10, "fatol": 1e-12, "maxiter": 2000},
-    )
-    g = float(np.clip(res.x[0], -1.0, 1.0))
+    f = np.asarray(f, dtype=np.float64)
+    g, error, success, message, nfev = _fit_g(metric, theta.tobytes(), f.tobytes(), float(x0))
     return FitResult(
         g=g,
-        error=float(objective([g])),
+        error=error,
         metric=metric,
-        success=bool(res.success),
-        message=str(res.message),
+        success=success,
+        message=message,
         tissue=getattr(profile, "tissue", None),
         wavelength_nm=getattr(profile, "wavelength_nm", None),
-        nfev=int(res.nfev),
+        nfev=nfev,
     )
 
 

@@ -18,6 +18,7 @@ of :data:`TABLE_TOLERANCE`), so no kernel branch of its own is needed.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -124,19 +125,23 @@ class TruncatedHG(DistributionMixin):
 
     def table(self):
         """The look-up table the compiled core reads (``linear-mu``, sized to
-        :data:`TABLE_TOLERANCE` in cdf), built once."""
-        cached = getattr(self, "_table", None)
-        if cached is None:
-            from .table import LookupTable
-
-            cached = LookupTable.sized(self, TABLE_TOLERANCE, method="linear-mu")
-            self._table = cached
-        return cached
+        :data:`TABLE_TOLERANCE` in cdf), built once per ``(g, theta_max)`` and process."""
+        return _sized_table(self.g, self.theta_max)
 
     def sample_directions(self, incident, size=None, *, rng=None, **kw):
         """Unit directions about ``incident`` through :meth:`table` (the compiled core's
         read-out, within :data:`TABLE_TOLERANCE` in cdf)."""
         return self.table().sample_directions(incident, size, rng=rng, **kw)
+
+
+@functools.lru_cache(maxsize=256)
+def _sized_table(g: float, theta_max: float):
+    """:meth:`TruncatedHG.table` of ``(g, theta_max)``. Shared by every instance with these
+    parameters: each transport run packs its phases anew, and sizing the table (a search
+    over some 90 sizes) cost more than a small run's tracing."""
+    from .table import LookupTable
+
+    return LookupTable.sized(TruncatedHG(g, theta_max), TABLE_TOLERANCE, method="linear-mu")
 
 
 register_packer(TruncatedHG, lambda d: d.table().packed())

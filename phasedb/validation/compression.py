@@ -146,8 +146,6 @@ def _table(headers, rows) -> str:
 
 def section_compression(ctx) -> str:
     """The report section (``ctx``: the report's context: quick, rng, figure, results)."""
-    import matplotlib.pyplot as plt
-
     from ..errors import MissingDependencyError
 
     try:
@@ -173,36 +171,40 @@ def section_compression(ctx) -> str:
          "max error (pp)"],
         [[name, f"{b['seconds']:.3f}", f"{b['peak_traced_mb']:.2f}", b["components"],
           f"{b['max_error_pct']:.4f}"] for name, b in builds.items()])
-    from matplotlib.ticker import NullFormatter
+    def draw():
+        import matplotlib.pyplot as plt
+        from matplotlib.ticker import NullFormatter
 
-    fig, axes = plt.subplots(1, 2, figsize=(11.5, 4.2), layout="constrained")
-    err = [r["max_reconstruction_error_pct"] for r in rows]
-    axes[0].plot(err, [r["bytes_stored"] for r in rows], "o-", label="stored bytes (model only)")
-    axes[0].axhline(g["bytes_raw"], color="grey", ls="--", label="raw float64 profiles")
-    axes[0].set_ylabel("bytes")
-    ax2 = axes[0].twinx()
-    loo = [np.nan if r["loo_rms_pct"] is None else r["loo_rms_pct"] for r in rows]
-    ax2.plot(err, loo, "s:", color="C3", label="leave-one-wavelength-out RMS (right axis)")
-    ax2.set_ylabel("LOO RMS bin error (pp)", color="C3")
-    ax2.set_yscale("log")
-    axes[0].set_xlabel("largest reconstruction error of a stored profile (pp of cumulative)")
-    axes[1].plot(err, [r["model_query_us"] for r in rows], "o-", label="model, 1000 wavelengths per call")
-    axes[1].plot(err, [r["raw_interp_us"] for r in rows], "s--", label="raw profiles, linear in wavelength")
-    axes[1].set_xlabel("largest reconstruction error of a stored profile (pp)")
-    axes[1].set_ylabel("microseconds per profile")
-    for ax in (axes[0], axes[1], ax2):
-        ax.set_xscale("log")
-        ax.xaxis.set_minor_formatter(NullFormatter())
-    for ax in (axes[0], axes[1]):
-        ax.set_yscale("log")  # minor ticks keep their labels: a range within one decade
-        ax.grid(True, which="major", lw=0.3)  # would otherwise show no number at all
-    handles = axes[0].get_legend_handles_labels()[0] + ax2.get_legend_handles_labels()[0]
-    axes[0].legend(handles, [h.get_label() for h in handles], fontsize=7, loc="center right")
-    axes[1].legend(fontsize=7)
+        fig, axes = plt.subplots(1, 2, figsize=(11.5, 4.2), layout="constrained")
+        err = [r["max_reconstruction_error_pct"] for r in rows]
+        axes[0].plot(err, [r["bytes_stored"] for r in rows], "o-", label="stored bytes (model only)")
+        axes[0].axhline(g["bytes_raw"], color="grey", ls="--", label="raw float64 profiles")
+        axes[0].set_ylabel("bytes")
+        ax2 = axes[0].twinx()
+        loo = [np.nan if r["loo_rms_pct"] is None else r["loo_rms_pct"] for r in rows]
+        ax2.plot(err, loo, "s:", color="C3", label="leave-one-wavelength-out RMS (right axis)")
+        ax2.set_ylabel("LOO RMS bin error (pp)", color="C3")
+        ax2.set_yscale("log")
+        axes[0].set_xlabel("largest reconstruction error of a stored profile (pp of cumulative)")
+        axes[1].plot(err, [r["model_query_us"] for r in rows], "o-", label="model, 1000 wavelengths per call")
+        axes[1].plot(err, [r["raw_interp_us"] for r in rows], "s--", label="raw profiles, linear in wavelength")
+        axes[1].set_xlabel("largest reconstruction error of a stored profile (pp)")
+        axes[1].set_ylabel("microseconds per profile")
+        for ax in (axes[0], axes[1], ax2):
+            ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())
+        for ax in (axes[0], axes[1]):
+            ax.set_yscale("log")  # minor ticks keep their labels: a range within one decade
+            ax.grid(True, which="major", lw=0.3)  # would otherwise show no number at all
+        handles = axes[0].get_legend_handles_labels()[0] + ax2.get_legend_handles_labels()[0]
+        axes[0].legend(handles, [h.get_label() for h in handles], fontsize=7, loc="center right")
+        axes[1].legend(fontsize=7)
+        return fig
+
     caption = (f"Intralipid-10% ({g['profiles']} wavelengths x {g['bins']} bins): stored bytes "
                "and leave-one-out error (left) and query time per profile (right) against the "
                "largest reconstruction error, one point per tolerance")
-    fig_md = ctx.figure(fig, "compression", caption)
+    fig_md = ctx.figure(draw, "compression", caption)
     return (
         "## Compression\n\n"
         f"A dense dataset: Intralipid-10% computed by Mie theory ({g['profiles']} wavelengths "

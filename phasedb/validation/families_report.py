@@ -48,12 +48,19 @@ class TruncatedFamily:
 
 
 def family_fits(db, *, quick: bool) -> list:
-    """Every measured profile by every family (Mie: the published cases; none in quick runs)."""
+    """Every measured profile by every family (Mie: the published cases; none in quick runs).
+
+    A quick run fits the experiments' cases only (:func:`~.experiments.cases_in`): the fits,
+    hundreds of evaluations of the model per family and profile, were most of a quick
+    report's time.
+    """
     published = set(cases_in(db))
     rows = []
     for tissue in db.tissues:
         for prof in db.measured(tissue):
             case = (tissue, float(prof.wavelength_nm))
+            if quick and case not in published:  # published: the experiments' cases
+                continue
             for name in FAMILIES:
                 if name in _PUBLISHED_ONLY and (quick or case not in published):
                     continue
@@ -65,6 +72,12 @@ def family_fits(db, *, quick: bool) -> list:
 
 
 def _figure(ctx, db, rows):
+    return ctx.figure(lambda: _draw(db, rows), "families_cumulative",
+                      "each family's best RMS fit (truncated at the last measured angle and "
+                      "renormalised) against the measured cumulative, the published cases")
+
+
+def _draw(db, rows):
     import matplotlib.pyplot as plt
 
     cases = cases_in(db)
@@ -88,9 +101,7 @@ def _figure(ctx, db, rows):
     for ax in axes[-1]:
         ax.set_xlabel("polar angle theta (deg)")
     fig.tight_layout()
-    return ctx.figure(fig, "families_cumulative",
-                      "each family's best RMS fit (truncated at the last measured angle and "
-                      "renormalised) against the measured cumulative, the published cases")
+    return fig
 
 
 def _phase_string(fit) -> str:
@@ -161,6 +172,11 @@ def section_families(ctx) -> str:
           f"{r['fit'].moments['gamma']:.3f}", f"{r['fit'].moments['g']:.3f}",
           ", ".join(r["fit"].at_bounds) or "-"] for r in rows])
     profiles = sorted({(r["tissue"], r["wavelength_nm"]) for r in rows})
+    n_all = sum(len(db.wavelengths(t)) for t in db.tissues)
+    left_out = ("" if len(profiles) == n_all else
+                f" This quick run fits the experiments' {len(profiles)} cases only ("
+                + ", ".join(f"{t.replace('_', ' ')} at {w:g} nm" for t, w in profiles)
+                + f"), not all {n_all} measured profiles; the full report fits every one.")
     wins, ratios = {}, []
     for case in profiles:
         mine = [r["fit"] for r in rows if (r["tissue"], r["wavelength_nm"]) == case]
@@ -190,7 +206,7 @@ def section_families(ctx) -> str:
         f"{len([n for n in names if n not in _PUBLISHED_ONLY])} families"
         + ("" if "mie" not in names else
            ", and the Mie suspension (a Mie series per trial) for the published cases") + ". "
-        "gamma and g are the fitted family's over the whole sphere.\n",
+        "gamma and g are the fitted family's over the whole sphere." + left_out + "\n",
         table,
         "Best family by RMS: " + ", ".join(f"{n} for {_plural(k, 'profile')}"
                                            for n, k in sorted(wins.items(), key=lambda x: -x[1]))

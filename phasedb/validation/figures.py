@@ -27,10 +27,17 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["plot_cumulative", "plot_btdf", "plot_btdf_polar", "plot_tradeoff",
+__all__ = ["figure_of", "plot_cumulative", "plot_btdf", "plot_btdf_polar", "plot_tradeoff",
            "plot_wavelength_sweep", "plot_loo", "plot_exit_angles"]
 
 _STYLES = ["-", "--", "-.", ":"]
+
+
+def figure_of(draw):
+    """The figure of ``draw``: a figure, or a function of no arguments returning a figure or
+    ``(fig, axes)`` (called here: a report that draws no figures never calls it)."""
+    made = draw() if callable(draw) else draw
+    return made[0] if isinstance(made, tuple) else made
 
 
 def _new(ax, **kw):

@@ -96,6 +96,14 @@ def _curves(db, cases, seed, photons):
 
 
 def _figure(ctx, cases, results):
+    return ctx.figure(
+        lambda: _draw(cases, results), "deconvolved_fractions",
+        f"measured bin fractions (dashed) and the single-scattering fractions deconvolved at "
+        f"an assumed optical thickness {FIGURE_TAU:g} (solid; matched slab, albedo 1, beam "
+        "left out), per tissue and wavelength")
+
+
+def _draw(cases, results):
     import matplotlib.pyplot as plt
 
     tissues = list(dict.fromkeys(t for t, _ in cases))
@@ -117,11 +125,7 @@ def _figure(ctx, cases, results):
                      fontsize=9)
         ax.legend(fontsize=7, title="wavelength", title_fontsize=7)
     fig.tight_layout()
-    return ctx.figure(
-        fig, "deconvolved_fractions",
-        f"measured bin fractions (dashed) and the single-scattering fractions deconvolved at "
-        f"an assumed optical thickness {FIGURE_TAU:g} (solid; matched slab, albedo 1, beam "
-        "left out), per tissue and wavelength")
+    return fig
 
 
 def _two_layer(db, results, photons, seed):

@@ -67,20 +67,28 @@ class ReportContext:
             words += [int.from_bytes(b, "little"), len(b)]
         return np.random.default_rng(np.random.SeedSequence(words))
 
-    def figure(self, fig, name: str, caption: str) -> str:
-        """Save ``fig`` as ``name``.png and return its Markdown (image and caption).
+    def figure(self, draw, name: str, caption: str) -> str:
+        """Save the figure ``draw`` makes as ``name``.png and return its Markdown.
 
-        Without ``draw_figures`` the figure is closed undrawn (drawing and encoding are most
-        of a quick run's time) and the caption, whose numbers the section computed, is kept
-        as text.
+        ``draw`` is a function of no arguments returning a matplotlib figure (or
+        ``(fig, axes)``), or a figure already made. Without ``draw_figures`` a function is
+        never called, so an undrawn figure costs nothing (laying out and drawing figures were
+        most of a quick run's time), and the caption, whose numbers the section computed, is
+        kept as text.
         """
-        import matplotlib.pyplot as plt
-
         if not self.draw_figures:
-            plt.close(fig)
+            if not callable(draw):  # made already: free it
+                import matplotlib.pyplot as plt
+
+                plt.close(draw)
             return f"*Figure `{name}` not drawn in this run: {caption}*\n"
+        from .figures import figure_of
+
+        fig = figure_of(draw)
         path = self.out_dir / f"{name}.png"
         fig.savefig(path, dpi=110, metadata={"Software": None})
+        import matplotlib.pyplot as plt
+
         plt.close(fig)
         self.figures.append({"file": path.name, "caption": caption})
         return f"![{caption}]({path.name})\n\n*Figure: {caption}*\n"
@@ -409,10 +417,7 @@ def _section_experiment1(ctx: ReportContext) -> str:
 
 
 def _section_experiment2(ctx: ReportContext) -> str:
-    import matplotlib.pyplot as plt
-
     from .experiments import default_samplers, experiment2
-    from .figures import plot_btdf, plot_btdf_polar, plot_cumulative
 
     n2 = 10 * ctx.samples
     cases, _ = _experiment_cases(ctx)
@@ -425,48 +430,56 @@ def _section_experiment2(ctx: ReportContext) -> str:
          "samplers": {k: v["btdf_per_sr"] for k, v in r["samplers"].items()}}
         for r in res
     ]
-    nr, nc = _grid(len(res))
-    figs = []
-    fig, axes = plt.subplots(nr, nc, figsize=(5.6 * nc, 4.2 * nr), dpi=100, squeeze=False)
     cdf_gap = {"table": [], "hg": []}
-    for ax, r in zip(axes.ravel(), res):
+    samplers = []
+    for r in res:
         prof = ctx.db.profile(r["tissue"], r["wavelength_nm"])
-        samplers = default_samplers(prof, literature=True)
-        plot_cumulative(prof, samplers, ax=ax)
-        for dist, info in samplers.values():
+        samplers.append((prof, default_samplers(prof, literature=True)))
+        for dist, info in samplers[-1][1].values():
             # P(Theta < theta): the published table's entry at a measured angle counts above it.
             left = getattr(dist, "cdf_left", dist.cdf)
             c = np.asarray(left(prof.theta_upper)) / float(dist.cdf(prof.theta_max))
             cdf_gap[info["kind"]].append(100 * float(np.max(np.abs(c - prof.cumulative))))
-    for ax in axes.ravel()[len(res):]:
-        ax.set_axis_off()
-    fig.tight_layout()
-    figs.append(ctx.figure(fig, "cumulative", (
+
+    def panels(plot, polar=False):
+        import matplotlib.pyplot as plt
+
+        nr, nc = _grid(len(res))
+        size = (6.2 * nc, 5.6 * nr) if polar else (5.6 * nc, 4.2 * nr)
+        fig, axes = plt.subplots(nr, nc, figsize=size, dpi=100, squeeze=False,
+                                 subplot_kw={"projection": "polar"} if polar else None)
+        for ax, r, ps in zip(axes.ravel(), res, samplers):
+            plot(ax, r, ps)
+        for ax in axes.ravel()[len(res):]:
+            ax.set_axis_off()
+        fig.tight_layout(**({"h_pad": 3.0} if polar else {}))
+        return fig
+
+    def cumulative_fig():
+        from .figures import plot_cumulative
+        return panels(lambda ax, r, ps: plot_cumulative(ps[0], ps[1], ax=ax))
+
+    def btdf_fig():
+        from .figures import plot_btdf
+        return panels(lambda ax, r, ps: plot_btdf(r, ax=ax))
+
+    def polar_fig():
+        from .figures import plot_btdf_polar
+        return panels(lambda ax, r, ps: plot_btdf_polar(r, ax=ax), polar=True)
+
+    figs = [ctx.figure(cumulative_fig, "cumulative", (
         "Cumulative fraction within theta: the measured points (markers), the published and the "
         "default tables, and HG with the fitted and (where known) the literature g, each "
         "renormalised at the last measured angle. At the measured angles the tables' cumulative "
         f"{_at_most(max(cdf_gap['table']), 'percentage points')}, HG's differs by "
-        f"{_span(cdf_gap['hg'], 1)} percentage points (largest per case).")))
-    fig, axes = plt.subplots(nr, nc, figsize=(5.6 * nc, 4.2 * nr), dpi=100, squeeze=False)
-    for ax, r in zip(axes.ravel(), res):
-        plot_btdf(r, ax=ax)
-    for ax in axes.ravel()[len(res):]:
-        ax.set_axis_off()
-    fig.tight_layout()
+        f"{_span(cdf_gap['hg'], 1)} percentage points (largest per case)."))]
     tab = [e["relative_error_max_pct"] for e in flat if e["kind"] == "table"]
     hgs = [e["relative_error_max_pct"] for e in flat if e["kind"] == "hg"]
-    figs.append(ctx.figure(fig, "btdf", (
+    figs.append(ctx.figure(btdf_fig, "btdf", (
         f"BTDF per bin (1/sr, log scale) of the data (markers) and of {n2} samples of each "
         f"sampler (lines). In the worst bin the tables' sampled BTDF is {_span(tab)} % off the "
         f"measured one, HG's {_span(hgs, 1)} %.")))
-    fig, axes = plt.subplots(nr, nc, figsize=(6.2 * nc, 5.6 * nr), dpi=100, squeeze=False,
-                             subplot_kw={"projection": "polar"})
-    for ax, r in zip(axes.ravel(), res):
-        plot_btdf_polar(r, ax=ax)
-    for ax in axes.ravel()[len(res):]:
-        ax.set_axis_off()
-    fig.tight_layout(h_pad=3.0)
-    figs.append(ctx.figure(fig, "btdf_polar", (
+    figs.append(ctx.figure(polar_fig, "btdf_polar", (
         "The same BTDF as polar scattering diagrams in the plane of incidence: the forward "
         "direction points down, the diagram is mirrored about the normal and spans the measured "
         "angles, and the radius is the BTDF on a log scale (decades labelled, 1/sr).")))
@@ -497,10 +510,9 @@ def _section_experiment2(ctx: ReportContext) -> str:
 
 def _section_samplers(ctx: ReportContext) -> str:
     """Speed against error for every table method, sizes and precisions (the trade-off)."""
-    from .figures import plot_tradeoff
     from .tradeoff import tradeoff_study
 
-    res = tradeoff_study(ctx.db, quick=ctx.quick, rng=ctx.rng("tradeoff"))
+    res = tradeoff_study(ctx.db, quick=ctx.quick, mie=not ctx.quick, rng=ctx.rng("tradeoff"))
     ctx.results["samplers"] = res
     rows = [r for r in res["rows"] if not r.get("refused")]
     refused = [r for r in res["rows"] if r.get("refused")]
@@ -562,15 +574,19 @@ def _section_samplers(ctx: ReportContext) -> str:
         said.append("Refused (not measured): " + "; ".join(
             f"'{r['method']}' {r['dtype']} T = {r['size_requested']}" for r in refused) + ".")
     if res["skipped"]:
-        said.append("Not computed: " + "; ".join(f"{k} ({v})" for k, v in res["skipped"].items()) + ".")
+        names = res.get("skipped_names", {})
+        said.append("Not computed: " + "; ".join(f"the {names.get(k, k)} ({v})"
+                                                 for k, v in res["skipped"].items()) + ".")
 
-    fig, _ = plot_tradeoff(res, x="speed")
-    f1 = ctx.figure(fig, "speed_error", (
+    def tradeoff_fig(x):
+        from .figures import plot_tradeoff
+        return plot_tradeoff(res, x=x)
+
+    f1 = ctx.figure(lambda: tradeoff_fig("speed"), "speed_error", (
         "Error against sampling speed (throughput relative to numpy drawing the same number of "
         "uniforms, in this process) for every table method, size and storage precision, with HG "
         "and the published table as single points; one panel per error measure."))
-    fig, _ = plot_tradeoff(res, x="bytes")
-    f2 = ctx.figure(fig, "storage_error", (
+    f2 = ctx.figure(lambda: tradeoff_fig("bytes"), "storage_error", (
         "The same errors against the stored bytes of each table; HG stores one number, g."))
     where = ""
     if interp:
@@ -691,10 +707,7 @@ def _loo_verdict(loo, db) -> str:
 
 
 def _section_spectral(ctx: ReportContext) -> str:
-    import matplotlib.pyplot as plt
-
     from ..spectral.crossval import LOO_DESCRIPTIONS
-    from .figures import plot_loo, plot_wavelength_sweep
 
     db = ctx.db
     step = 10.0 if ctx.quick else 2.0
@@ -705,18 +718,15 @@ def _section_spectral(ctx: ReportContext) -> str:
         ctx.results["spectral"] = {"sweep": {}, "loo": {}}
         return head + ("Every tissue of this database is measured at one wavelength only, so "
                        "there is no model across wavelength.\n")
-    fig, axes = plt.subplots(1, len(modelled), figsize=(6.6 * len(modelled), 4.6), dpi=100,
-                             squeeze=False)
-    sweep_res, model_rows, notes, within = {}, [], [], [0, 0]
-    for ax, t in zip(axes.ravel(), modelled):
+    sweep_res, model_rows, notes, within, curves = {}, [], [], [0, 0], []
+    for t in modelled:
         wl = db.wavelengths(t)
         # A regular sweep that also hits every measured wavelength, the range's ends included.
         sweep = np.unique(np.concatenate([np.arange(np.ceil(wl[0] / step) * step, wl[-1], step), wl]))
         model = db.spectral_model(t)
         cum = model.predict(sweep)  # one vectorised call for the whole sweep
         measured = np.stack([m.cumulative for m in db.measured(t)])
-        plot_wavelength_sweep(sweep, cum, wl, measured, db.measured(t)[0].theta_upper_deg,
-                              ax=ax, title=_tissue(t))
+        curves.append((sweep, cum, wl, measured, db.measured(t)[0].theta_upper_deg, _tissue(t)))
         a, b = _sweep_within(sweep, cum, wl, measured)
         within[0] += a
         within[1] += b
@@ -736,8 +746,20 @@ def _section_spectral(ctx: ReportContext) -> str:
         notes.append(f"for {_tissue(t)} the model keeps {k} of the at most {n - 1} components "
                      f"and stores {stored} numbers (mean, components, scores) against {n * m} "
                      f"measured values, {verdict}")
-    fig.tight_layout()
-    sweep_fig = ctx.figure(fig, "wavelength_sweep", (
+
+    def sweep_fig():
+        import matplotlib.pyplot as plt
+
+        from .figures import plot_wavelength_sweep
+
+        fig, axes = plt.subplots(1, len(curves), figsize=(6.6 * len(curves), 4.6), dpi=100,
+                                 squeeze=False)
+        for ax, (*args, title) in zip(axes.ravel(), curves):
+            plot_wavelength_sweep(*args, ax=ax, title=title)
+        fig.tight_layout()
+        return fig
+
+    sweep_md = ctx.figure(sweep_fig, "wavelength_sweep", (
         f"The cumulative at each measured angle across wavelength: the PCA model evaluated every "
         f"{step:g} nm (lines, coloured by angle as the colour bar shows) through the measurements "
         f"(markers). In {within[0]} of {within[1]} (angle, gap between neighbouring measured "
@@ -764,8 +786,11 @@ def _section_spectral(ctx: ReportContext) -> str:
     verdict = _loo_verdict(loo, db)
     loo_text = ""
     if rows:
-        fig, _ = plot_loo(loo)
-        loo_fig = ctx.figure(fig, "loo", (
+        def loo_fig():
+            from .figures import plot_loo
+            return plot_loo(loo)
+
+        loo_md = ctx.figure(loo_fig, "loo", (
             "Leave-one-wavelength-out: each interior measured wavelength predicted from the "
             "others, RMS error of the bin fractions (percentage points) per method. "
             + " ".join(compare)))
@@ -778,7 +803,7 @@ def _section_spectral(ctx: ReportContext) -> str:
             + md_table(["tissue", "held out (nm)", "kind"] + list(methods), rows)
             + "\n" + " ".join(compare) + verdict
             + " Interpolated profiles carry the PCA model's leave-one-out errors, scaled to "
-            "their gap, as their estimated_error_pct (docs/method.md section 6).\n\n" + loo_fig)
+            "their gap, as their estimated_error_pct (docs/method.md section 6).\n\n" + loo_md)
     else:
         loo_text = ("No tissue of this database is measured at three or more wavelengths, so "
                     "there is no leave-one-out estimate.\n")
@@ -801,7 +826,7 @@ def _section_spectral(ctx: ReportContext) -> str:
                     "model numbers", "measured numbers", "reconstruction error (pp)",
                     "largest estimated error (pp)"], model_rows)
         + "\n" + "; ".join(n[0].upper() + n[1:] if i == 0 else n for i, n in enumerate(notes)) + ".\n\n"
-        + sweep_fig + "\n" + loo_text
+        + sweep_md + "\n" + loo_text
     )
 
 

@@ -34,8 +34,9 @@ __all__ = ["SIZES", "QUICK_SIZES", "Truth", "TruncatedHG", "hg_truth", "mie_trut
 
 #: Table sizes of the study (requested ``size``; a table reports its own ``size``).
 SIZES = (16, 64, 256, 1024, 4096, 16384, 65536)
-#: Sizes of a quick run (tests, ``--quick``).
-QUICK_SIZES = (16, 256, 4096, 65536)
+#: Sizes of a quick run (tests, ``--quick``): building the tables of 65536 entries was most
+#: of the study's time there.
+QUICK_SIZES = (16, 256, 4096)
 #: Entries of the published baseline table, which its authors stored in 4-byte floats.
 PUBLISHED_SIZE = 1000
 #: Storage precisions compared.
@@ -234,7 +235,8 @@ def _bin_bias_pct(dist, profile) -> float:
 
 
 def tradeoff_study(db, *, quick: bool = False, rng=None, n: int | None = None,
-                   repeat: int | None = None, sizes=None, progress=None) -> dict:
+                   repeat: int | None = None, sizes=None, mie: bool = True,
+                   progress=None) -> dict:
     """Run the trade-off study on ``db`` (see the module docstring).
 
     Parameters
@@ -250,6 +252,8 @@ def tradeoff_study(db, *, quick: bool = False, rng=None, n: int | None = None,
         1e5 and 2).
     sizes : sequence of int, optional
         Overrides :data:`SIZES` / :data:`QUICK_SIZES`.
+    mie : bool
+        Include the Mie truth (False: listed in ``skipped``, with the reason).
     progress : callable, optional
         Called with a short status string between steps.
 
@@ -279,7 +283,10 @@ def tradeoff_study(db, *, quick: bool = False, rng=None, n: int | None = None,
     say("truths")
     truths, skipped = {"hg": hg_truth(HG_TRUTH_G)}, {}
     try:
-        truths["mie"] = mie_truth(step_deg=2.0, nodes_per_bin=2) if quick else mie_truth()
+        if mie:
+            truths["mie"] = mie_truth(step_deg=2.0, nodes_per_bin=2) if quick else mie_truth()
+        else:
+            skipped["mie"] = "left out of a quick run; the full report computes it"
     except ImportError as exc:
         skipped["mie"] = str(exc)
     interp = interpolated_case(db)
@@ -359,6 +366,7 @@ def tradeoff_study(db, *, quick: bool = False, rng=None, n: int | None = None,
         "points": points,
         "truths": {k: t.label for k, t in truths.items()},
         "truth_names": {k: _SHORT[k] for k in truths},
+        "skipped_names": {k: _SHORT.get(k, k) for k in skipped},
         "truth_bins": {k: _bins_text(t.bin_edges) for k, t in truths.items()},
         "skipped": skipped,
         "interpolated": None if interp is None else {

@@ -21,7 +21,7 @@ __all__ = ["SLABS", "VAN_DE_HULST", "validation_rows", "single_scattering", "see
            "two_layer_text", "mcx_against_measured", "mcx_text", "MCX_CASE", "MCX_SLABS"]
 
 #: Photons per run in the report (and in a --quick report).
-REPORT_PHOTONS = {False: 1_000_000, True: 20_000}
+REPORT_PHOTONS = {False: 1_000_000, True: 5_000}
 
 # (albedo, optical thickness, g, slab index, slide index); the slide is glass above and below.
 SLABS = [

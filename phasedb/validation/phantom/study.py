@@ -421,9 +421,15 @@ def _closing(study):
 
 
 def phantom_markdown(study: PhantomStudy, figure) -> str:
-    """The section "Phantom sheets" of ``study``; ``figure(fig, name, caption)`` saves a figure
-    and returns its Markdown (:meth:`phasedb.validation.report.ReportContext.figure`)."""
-    from .figures import plot_angle_curves, plot_renders, plot_sweep
+    """The section "Phantom sheets" of ``study``; ``figure(draw, name, caption)`` saves the
+    figure ``draw()`` makes and returns its Markdown
+    (:meth:`phasedb.validation.report.ReportContext.figure`, which calls ``draw`` only when it
+    draws figures)."""
+    from functools import partial
+
+    def plot(name, *args, **kw):  # matplotlib is imported only when a figure is drawn
+        from . import figures
+        return getattr(figures, name)(*args, **kw)
 
     taus = ", ".join(f"{optical_thickness(d):.2f}" for d in study.separations)
     albedo = MU_S_PER_UNIT / (MU_S_PER_UNIT + MU_A_PER_UNIT)
@@ -461,16 +467,16 @@ def phantom_markdown(study: PhantomStudy, figure) -> str:
     ]
     for c in study.cases:
         ph = c["phases"]
-        fig, _ = plot_angle_curves(c["sheets"], title=ph.label)
-        parts.append("\n" + figure(fig, f"phantom_angle_{ph.tissue}_{ph.wavelength_nm:g}",
+        draw = partial(plot, "plot_angle_curves", c["sheets"], title=ph.label)
+        parts.append("\n" + figure(draw, f"phantom_angle_{ph.tissue}_{ph.wavelength_nm:g}",
                                    f"Transmittance by exit angle, {ph.label}: measured against the HG "
                                    "(bands: two standard errors)"))
-    fig, _ = plot_sweep({c["phases"].label: c["sweep"] for c in study.cases})
+    draw = partial(plot, "plot_sweep", {c["phases"].label: c["sweep"] for c in study.cases})
     span = f"{min(study.optical_thicknesses):g} to {max(study.optical_thicknesses):g}"
     parts.append(
         f"\n### Optical-thickness sweep ({span})\n\n"
         + "".join(_sweep_sentence(c) for c in study.cases) + "\n"
-        + figure(fig, "phantom_sweep", "Measured minus HG (dotted: HG-fit-trunc, solid: HG-fit, "
+        + figure(draw, "phantom_sweep", "Measured minus HG (dotted: HG-fit-trunc, solid: HG-fit, "
                  "dashed: HG-lit) in "
                  "transmittance and diffuse reflectance against optical thickness (error bars two "
                  "standard errors)")
@@ -496,8 +502,9 @@ def phantom_markdown(study: PhantomStudy, figure) -> str:
                         if r.tissue == ph.tissue and r.wavelength_nm == ph.wavelength_nm and r.view == view]
                 labels = {m: METHOD_SHORT[m] + ("" if ph.g(m) is None else f" (g = {ph.g(m):.3f})")
                           for m in METHODS}
-                fig, _ = plot_renders(rows, title=f"{ph.label}, {view}-lit", labels=labels)
-                parts.append(figure(fig, f"phantom_render_{view}_{ph.tissue}_{ph.wavelength_nm:g}",
+                draw = partial(plot, "plot_renders", rows, title=f"{ph.label}, {view}-lit",
+                               labels=labels)
+                parts.append(figure(draw, f"phantom_render_{view}_{ph.tissue}_{ph.wavelength_nm:g}",
                                     f"Rendered sheets, {ph.label}, {view}-lit") + "\n")
     else:
         parts.append("No images in this run: " + _render_advice(study) + ".\n")
@@ -532,7 +539,10 @@ def write_phantom(out_dir="phasedb-phantom", *, db=None, progress: bool = False,
     study = run_phantom(db, progress=progress, **kw)
     figures = []
 
-    def figure(fig, name, caption):
+    def figure(draw, name, caption):
+        from ..figures import figure_of
+
+        fig = figure_of(draw)
         path = out / f"{name}.png"
         atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None}))
         plt.close(fig)
