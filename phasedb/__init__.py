@@ -27,7 +27,7 @@ from .phase.table import DEFAULT_METHOD, TABLE_METHODS, LookupTable
 from .validation.goniometer import Goniometer, noise_floor
 
 # --- exports: spectral ---
-from .spectral.pca import REPRESENTATIONS, SCORE_INTERPOLATIONS, SpectralPCA
+from .spectral.pca import REPRESENTATIONS, SCORE_INTERPOLATIONS  # SpectralPCA: __getattr__
 from .spectral.crossval import leave_one_out
 from .database.db import EXTRAPOLATIONS
 
@@ -79,3 +79,13 @@ __all__ = [
     "export_profile",
     "read_export",
 ]
+
+
+def __getattr__(name: str):
+    # SpectralPCA derives from scikit-learn's BaseEstimator, whose import costs more than
+    # phasedb's own: it is made on first use (PEP 562), not by ``import phasedb``.
+    if name == "SpectralPCA":
+        from .spectral import pca
+
+        return pca.SpectralPCA
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -622,3 +622,53 @@ def test_estimated_error_covers_the_actual_error_of_smooth_spectra():
     ratio = np.median(est[ok] / act[ok])
     assert coverage >= 0.7, coverage
     assert 1.0 <= ratio <= 3.0, ratio
+
+
+# -- the scikit-learn estimator contract --------------------------------------------------
+def test_estimator_contract_round_trips():
+    """get_params, set_params, clone and repr come from scikit-learn's BaseEstimator: the
+    parameters of __init__ round-trip, clone copies them unfitted, repr names the changed."""
+    import pickle
+
+    from sklearn.base import BaseEstimator, clone
+
+    params = {"n_components": 2, "representation": "cumulative", "interpolation": "linear",
+              "pseudocount": 1e-3, "tol_pct": 0.2, "cross_validate": False}
+    model = SpectralPCA(**params)
+    assert isinstance(model, BaseEstimator)
+    assert model.get_params() == model.get_params(deep=False) == params
+    assert SpectralPCA().set_params(**params).get_params() == params
+    assert repr(SpectralPCA()) == "SpectralPCA()"
+    assert repr(SpectralPCA(tol_pct=0.2, cross_validate=False)) == \
+        "SpectralPCA(cross_validate=False, tol_pct=0.2)"
+    assert eval(repr(model), {"SpectralPCA": SpectralPCA}).get_params() == params
+    w = np.array([400.0, 500.0, 600.0])
+    c = np.array([[0.5, 0.8, 1.0], [0.4, 0.7, 1.0], [0.3, 0.6, 1.0]])
+    model.fit(w, c)
+    twin = clone(model)
+    assert type(twin) is SpectralPCA and twin.get_params() == params
+    assert not hasattr(twin, "components_")  # clone copies hyperparameters, not the fit
+    np.testing.assert_array_equal(twin.fit(w, c).predict([450.0]), model.predict([450.0]))
+    back = pickle.loads(pickle.dumps(SpectralPCA(**params)))  # the class found by its path
+    assert type(back) is SpectralPCA and back.get_params() == params
+    with pytest.raises(ParameterError, match="unknown SpectralPCA parameter 'tol'.*'tol_pct'"):
+        model.set_params(tol=0.1)
+
+
+def test_import_phasedb_does_not_import_sklearn():
+    """``import phasedb`` (and opening the default database) stays free of scikit-learn,
+    whose import costs more than phasedb's; the first use of SpectralPCA imports it."""
+    import subprocess
+    import sys
+
+    code = ("import sys, phasedb, phasedb.spectral.pca as pca\n"
+            "before = sorted(m for m in sys.modules if m.split('.')[0] == 'sklearn')\n"
+            "cls = phasedb.SpectralPCA\n"
+            "print(before, cls is pca.SpectralPCA, 'sklearn.base' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["[]", "True", "True"]
+    with pytest.raises(AttributeError, match="no attribute 'NotThere'"):
+        import phasedb.spectral.pca as pca
+
+        pca.NotThere  # noqa: B018

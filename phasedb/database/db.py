@@ -36,7 +36,7 @@ from ..errors import (
 from ..measured.inputs import path_argument
 from ..measured.loader import load_csv
 from ..measured.profile import PROFILE_INTERPRETATION, Profile
-from ..spectral.pca import SpectralPCA
+from ..spectral import pca as _pca  # SpectralPCA, made on first use (scikit-learn)
 from .build import SPECTRAL_MODEL, SPECTRAL_PARAMS, WAVELENGTH_MATCH_NM, build_contents, dense_records
 from ..measured.store import (LAYOUT_VERSION, DatabaseContents, TissueRecord, read_database,
                               write_and_read_database)
@@ -380,9 +380,10 @@ class PhaseDB:
                 f"{tissue} is measured at {rec.wavelength_nm[0]:g} nm only, so it has no "
                 "model across wavelength; query that wavelength or pass extrapolate='clamp'"
             )
+        estimator = _pca.SpectralPCA  # made (scikit-learn imported) outside the errstate
         try:
             with np.errstate(over="raise", invalid="raise", divide="raise"):
-                model = SpectralPCA.from_state(state)
+                model = estimator.from_state(state)
         except (ValueError, TypeError, KeyError, IndexError, ArithmeticError) as exc:  # crafted
             raise DatabaseError(
                 f"{self.path} is damaged: the spectral model of {tissue!r} is unreadable "

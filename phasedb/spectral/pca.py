@@ -212,8 +212,13 @@ def _float32_up(values) -> np.ndarray:
 
 
 # -- the estimator -------------------------------------------------------------------
-class SpectralPCA:
+class _SpectralPCA:
     """PCA of a tissue's profiles across wavelength, with interpolated scores.
+
+    A scikit-learn estimator (``sklearn.base.BaseEstimator``: ``get_params``,
+    ``set_params``, ``clone`` and its ``repr`` read the hyperparameters of ``__init__``).
+    The class is made on first use of ``SpectralPCA`` (:func:`__getattr__`), so that
+    ``import phasedb`` does not import scikit-learn, which takes longer than phasedb itself.
 
     Parameters
     ----------
@@ -275,6 +280,7 @@ class SpectralPCA:
     Examples
     --------
     >>> import numpy as np
+    >>> from phasedb.spectral.pca import SpectralPCA
     >>> w = np.array([400.0, 500.0, 600.0])
     >>> c = np.array([[0.5, 0.8, 1.0], [0.4, 0.7, 1.0], [0.3, 0.6, 1.0]])
     >>> model = SpectralPCA().fit(w, c)
@@ -304,29 +310,15 @@ class SpectralPCA:
         self.tol_pct = tol_pct
         self.cross_validate = cross_validate
 
-    # -- scikit-learn protocol --------------------------------------------------------
-    def get_params(self, deep: bool = True) -> dict:
-        """The hyperparameters, as scikit-learn's ``get_params``."""
-        return {
-            "n_components": self.n_components,
-            "representation": self.representation,
-            "interpolation": self.interpolation,
-            "pseudocount": self.pseudocount,
-            "tol_pct": self.tol_pct,
-            "cross_validate": self.cross_validate,
-        }
-
+    # -- scikit-learn protocol: get_params, clone and repr come from BaseEstimator ------
     def set_params(self, **params) -> "SpectralPCA":
-        """Set hyperparameters, as scikit-learn's ``set_params``."""
-        for k, v in params.items():
-            if k not in self.get_params():
-                raise unknown_name_error("SpectralPCA parameter", k, self.get_params())
-            setattr(self, k, v)
-        return self
-
-    def __repr__(self) -> str:
-        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
-        return f"SpectralPCA({args})"
+        """Set hyperparameters (scikit-learn's ``set_params``); an unknown name is refused
+        in one line that lists the valid ones."""
+        names = self._get_param_names()
+        for k in params:
+            if k not in names:
+                raise unknown_name_error("SpectralPCA parameter", k, names)
+        return super().set_params(**params)
 
     def _check_params(self):
         rep = lookup(REPRESENTATIONS, self.representation, "representation")
@@ -1159,7 +1151,7 @@ def pca_predictor(train_w, train_c, query_w, *, pca_params, **_):
     ``n_components`` is capped per fold (a fold has one wavelength fewer).
     """
     params = _fold_params(pca_params, train_w.size, train_c.shape[1])
-    return SpectralPCA(**params).fit(train_w, train_c).predict(query_w)
+    return _estimator()(**params).fit(train_w, train_c).predict(query_w)
 
 
 def holdout_rms_pct(wavelengths_nm, cumulative, predict, held_out, **context) -> np.ndarray:
@@ -1185,3 +1177,25 @@ def holdout_rms_pct(wavelengths_nm, cumulative, predict, held_out, **context) ->
         pred = predict(wavelengths_nm[keep], cumulative[keep], wavelengths_nm[i:i + 1], **context)
         out[k] = float(rms_bin_error_pct(pred[0], cumulative[i]))
     return out
+
+
+# -- the class, made on first use ----------------------------------------------------------
+@functools.lru_cache(maxsize=None)
+def _estimator() -> type:
+    """``SpectralPCA``: :class:`_SpectralPCA` on scikit-learn's ``BaseEstimator``, made once
+    (and kept in this module's namespace, where pickle and later lookups find it)."""
+    from sklearn.base import BaseEstimator
+
+    cls = type("SpectralPCA", (_SpectralPCA, BaseEstimator),
+               {"__module__": __name__, "__qualname__": "SpectralPCA",
+                "__doc__": _SpectralPCA.__doc__})
+    globals()["SpectralPCA"] = cls
+    return cls
+
+
+def __getattr__(name: str):
+    # PEP 562: only a missing module attribute comes here; SpectralPCA, once made, is found
+    # in the namespace directly.
+    if name == "SpectralPCA":
+        return _estimator()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
