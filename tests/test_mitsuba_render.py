@@ -75,6 +75,72 @@ def test_phasedb_medium_renders_the_tabphase_image(variant, mono_tables, db):
     assert abs(z_hg) > 3.0 or t2_hg > expected + 1.2, (z_hg, t2_hg)
 
 
+@pytest.fixture(scope="module")
+def hg_tissue_db(tmp_path_factory):
+    """A database whose one "tissue" is HG(0.8) tabulated over the whole sphere (nodes
+    refined towards the forward peak), for the plugin to read as it reads a measured one."""
+    from phasedb.database.db import PhaseDB
+    from phasedb.phase.hg import HenyeyGreenstein
+
+    deg = np.unique(np.concatenate([np.geomspace(0.01, 2.0, 40), np.arange(2.25, 180.0, 0.25),
+                                    [180.0]]))
+    cum = 100.0 * HenyeyGreenstein(HG_SHEET_G).cdf(np.radians(deg))
+    cum[-1] = 100.0
+    folder = tmp_path_factory.mktemp("hgdb")
+    csv = folder / "hg.csv"
+    csv.write_text("tissue,wavelength_nm," + ",".join(f"{x:.6f}" for x in deg) + "\n"
+                   + "hg_sheet,500," + ",".join(f"{c:.12f}" for c in cum) + "\n")
+    PhaseDB.build([csv], out=folder / "hg.h5")
+    return folder / "hg.h5"
+
+
+HG_SHEET_G = 0.8
+
+
+def _mean_z(a, b):
+    """(a - b) over its standard error, for renders with independent seeds (each frame
+    mean's standard error from the spread of its passes)."""
+    (ma, sa), (mb, sb) = a.mean(), b.mean()
+    return (ma - mb) / np.hypot(sa, sb)
+
+
+def test_single_scattering_renders_the_closed_form(hg_tissue_db):
+    """A slab under a collimated beam, seen at 30 degrees, single scattering only
+    (volpath max_depth 2): the radiance has a closed form (render.single_scattering_radiance).
+    Mitsuba's hg, the phasedb plugin over the HG-tabulated tissue and Mitsuba's isotropic
+    phase each render theirs within 3 standard errors (estimated from independent seeds);
+    forward-peaked against isotropic differs by the computed amount, which is many standard
+    errors: the check sees the phase function. With every order of scattering the plugin and
+    Mitsuba's hg (there the plugin's sampling matters too) still agree within noise."""
+    from phasedb.phase.hg import HenyeyGreenstein
+
+    d, alpha = 0.1, 30.0
+    kw = dict(resolution=4, spp=64, variant="scalar_rgb")
+    plugin = {"type": "phasedb", "tissue": "hg_sheet", "db": str(hg_tissue_db),
+              "wavelengths_nm": 500.0}
+    phases = {"hg": ({"type": "hg", "g": HG_SHEET_G},
+                     float(HenyeyGreenstein(HG_SHEET_G).pdf(np.radians(alpha)))),
+              "plugin": (plugin, float(HenyeyGreenstein(HG_SHEET_G).pdf(np.radians(alpha)))),
+              "isotropic": ({"type": "isotropic"}, 1.0 / (4.0 * np.pi))}
+    renders, expected = {}, {}
+    for k, (name, (phase, pdf)) in enumerate(phases.items()):
+        seeds = [10 * k + s for s in range(1, 5)]  # independent seeds per render
+        renders[name] = rmod.render_radiance(phase, d, "transmitted", alpha, seeds=seeds,
+                                             max_depth=2, **kw)
+        expected[name] = rmod.single_scattering_radiance(pdf, d, alpha)
+        m, se = renders[name].mean()
+        assert se > 0 and abs(m - expected[name]) < 3 * se, (name, m, se, expected[name])
+    assert abs(_mean_z(renders["plugin"], renders["hg"])) < 3
+    diff = renders["hg"].mean()[0] - renders["isotropic"].mean()[0]
+    se = np.hypot(renders["hg"].mean()[1], renders["isotropic"].mean()[1])
+    want = expected["hg"] - expected["isotropic"]
+    assert want > 10 * se and abs(diff - want) < 3 * se, (diff, want, se)
+    full = {name: rmod.render_radiance(phase, 0.9, "transmitted", alpha, seeds=seeds, **kw)
+            for (name, phase), seeds in ((("hg", phases["hg"][0]), (41, 42, 43, 44)),
+                                         (("plugin", plugin), (51, 52, 53, 54)))}
+    assert abs(_mean_z(full["plugin"], full["hg"])) < 3
+
+
 def test_spectral_skin_bands_agree_with_the_transport(tmp_path, db):
     """The two-layer sheet in a spectral variant, five bands, within 3 standard errors."""
     ts = smod.skin_tables(db)

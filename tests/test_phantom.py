@@ -440,3 +440,22 @@ def test_no_render_advice_fits_the_installation(db, monkeypatch):
     with pytest.raises(rmod.RenderUnavailable) as err:
         rmod.select_variant()
     assert "--no-render" not in str(err.value)
+
+
+@pytest.mark.parametrize("thickness, alpha_deg", [(0.1, 30.0), (1e-9, 30.0), (0.9, 1e-6),
+                                                  (2.0, 85.0)])
+def test_single_scattering_radiance_is_its_integral(thickness, alpha_deg):
+    """The closed form equals the integral over depth it solves (adaptive quadrature), also
+    where tau (1/mu - 1) is tiny (near-normal exit, thin slab) and the exponentials cancel."""
+    from scipy import integrate
+
+    from phasedb.validation.phantom.sheets import MU_A_PER_UNIT, MU_S_PER_UNIT
+
+    p, mu, st_ = 0.3, np.cos(np.radians(alpha_deg)), MU_S_PER_UNIT + MU_A_PER_UNIT
+    f = lambda z: np.exp(-st_ * z - st_ * (thickness - z) / mu)  # noqa: E731
+    want = MU_S_PER_UNIT * p / mu * integrate.quad(f, 0.0, thickness, epsabs=0, epsrel=1e-13)[0]
+    got = rmod.single_scattering_radiance(p, thickness, alpha_deg)
+    assert got == pytest.approx(want, rel=1e-9)
+    for bad in (0.0, 90.0, float("nan")):
+        with pytest.raises(ParameterError, match="alpha_deg"):
+            rmod.single_scattering_radiance(p, thickness, bad)

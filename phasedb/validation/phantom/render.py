@@ -63,6 +63,7 @@ __all__ = [
     "mean_difference",
     "radiance_scene",
     "render_radiance",
+    "single_scattering_radiance",
 ]
 
 VIEWS = ("back", "front")
@@ -362,7 +363,7 @@ RADIANCE_HALF_WIDTH = 40.0
 
 
 def radiance_scene(phase: dict, thickness: float, side: str, alpha_deg: float, *, resolution: int,
-                   spp: int, variant: str) -> dict:
+                   spp: int, variant: str, max_depth: int = -1) -> dict:
     """A wide sheet under a collimated beam, seen by an orthographic camera at ``alpha_deg``.
 
     The beam (``directional``, irradiance 1) meets the sheet at normal incidence as the
@@ -383,7 +384,7 @@ def radiance_scene(phase: dict, thickness: float, side: str, alpha_deg: float, *
     beam = [0.0, 0.0, 1.0] if side == "transmitted" else [0.0, 0.0, -1.0]
     return {
         "type": "scene",
-        "integrator": {"type": "volpath", "max_depth": -1},
+        "integrator": {"type": "volpath", "max_depth": int(max_depth)},
         "sensor": {
             "type": "orthographic",
             "to_world": T().look_at(origin=[10 * np.sin(a), 0, 10 * np.cos(a)], target=[0, 0, 0],
@@ -397,11 +398,39 @@ def radiance_scene(phase: dict, thickness: float, side: str, alpha_deg: float, *
 
 def render_radiance(phase: dict, thickness: float, side: str, alpha_deg: float, *,
                     resolution: int = 8, spp: int = 256, seeds=(1, 2),
-                    variant: str | None = None) -> RenderedSheet:
+                    variant: str | None = None, max_depth: int = -1) -> RenderedSheet:
     """Render :func:`radiance_scene` once per seed; its frame mean is ``L(alpha)``."""
     variant = select_variant(variant)
     _check_render_args(thickness, resolution, spp)
     if not (np.isfinite(alpha_deg) and 0 <= alpha_deg < 90):
         raise ParameterError(f"alpha_deg must lie in [0, 90), got {alpha_deg!r}")
     return _render_passes(radiance_scene(phase, thickness, side, alpha_deg, resolution=resolution,
-                                         spp=spp, variant=variant), seeds, variant)
+                                         spp=spp, variant=variant, max_depth=max_depth),
+                          seeds, variant)
+
+
+def single_scattering_radiance(pdf_per_sr: float, thickness: float, alpha_deg: float) -> float:
+    """The singly scattered radiance :func:`radiance_scene` shows on its transmitted side.
+
+    A beam of unit irradiance at normal incidence on the slab ``[0, d]`` (extinction
+    ``sigma_t``, scattering ``sigma_s``: :mod:`.sheets`' coefficients, index-matched faces)
+    is scattered once at depth ``z`` into the exit direction at ``alpha`` from the normal
+    (``mu = cos alpha``, scattering angle ``alpha``) and attenuated over ``(d - z) / mu``::
+
+        L = (sigma_s p / mu) int_0^d exp(-sigma_t z) exp(-sigma_t (d - z) / mu) dz
+          = sigma_s p (exp(-tau) - exp(-tau / mu)) / (sigma_t (1 - mu)),   tau = sigma_t d
+
+    with ``p`` the phase function per steradian at ``alpha`` (``pdf_per_sr``).
+    ``volpath`` with ``max_depth = 2`` renders exactly this (``1 - mu`` from the half-angle
+    sine and expm1 keep it accurate where ``tau (1 / mu - 1)`` is small).
+    """
+    a = np.radians(float(alpha_deg))
+    if not (0.0 < a < np.pi / 2):
+        raise ParameterError(f"alpha_deg must lie in (0, 90), got {alpha_deg!r}")
+    mu = float(np.cos(a))
+    one_minus_mu = 2.0 * float(np.sin(0.5 * a)) ** 2  # no cancellation near the normal
+    sigma_t = MU_S_PER_UNIT + MU_A_PER_UNIT
+    tau = sigma_t * float(thickness)
+    # exp(-tau) - exp(-tau/mu) = -exp(-tau) expm1(-tau (1 - mu) / mu)
+    diff = -np.exp(-tau) * np.expm1(-tau * one_minus_mu / mu)
+    return float(MU_S_PER_UNIT * pdf_per_sr * diff / (sigma_t * one_minus_mu))
