@@ -258,7 +258,7 @@ def section_families(ctx) -> str:
         zz = (np.asarray(a) - np.asarray(m)) / np.hypot(sa, sm)
         angle[kind] = int(np.sum(np.abs(zz) < 3)), len(zz)
     text.append(
-        f"The transport section's two-layer skin stack ({coeff}) at {photons:.0e} photons per "
+        f"The transport section's two-layer skin stack ({coeff}) at {photons} photons per "
         f"run, each layer scattering with its measured profile, with HG of its RMS-fitted g, "
         f"with its best family ({best_text}), and with that family truncated at the last "
         "measured angle and renormalised (the measured profile scatters nothing beyond it, so "

@@ -428,8 +428,10 @@ def phantom_markdown(study: PhantomStudy, figure) -> str:
     from functools import partial
 
     def plot(name, *args, **kw):  # matplotlib is imported only when a figure is drawn
-        from . import figures
-        return getattr(figures, name)(*args, **kw)
+        from .figures import plot_angle_curves, plot_renders, plot_sweep
+
+        return {"plot_angle_curves": plot_angle_curves, "plot_renders": plot_renders,
+                "plot_sweep": plot_sweep}[name](*args, **kw)
 
     taus = ", ".join(f"{optical_thickness(d):.2f}" for d in study.separations)
     albedo = MU_S_PER_UNIT / (MU_S_PER_UNIT + MU_A_PER_UNIT)
