@@ -20,7 +20,8 @@ from phasedb.measured.loader import parse_csv
 from phasedb.measured.profile import Profile
 from phasedb.spectral.cumulative import valid_cumulative
 from phasedb.spectral.interpolate import SCORE_AT_GAP, SCORE_INTERPOLATIONS
-from phasedb.spectral.pca import REPRESENTATIONS, SpectralPCA, holdout_rms_pct, pca_predictor
+from phasedb.spectral.pca import (REPRESENTATIONS, SpectralModel, SpectralPCA, holdout_rms_pct,
+                                  pca_predictor)
 
 
 def _spectrum(n, m, seed, *, empty_bins=False):
@@ -105,7 +106,7 @@ def test_component_choice_by_row_blocks_equals_the_whole_array(monkeypatch, chun
     w, c = _spectrum(60, 9, 7, empty_bins=True)
     full = SpectralPCA(n_components=8, cross_validate=False).fit(w, c)
     want = _fewest_within(full, c, tol)
-    monkeypatch.setattr(SpectralPCA, "_CHUNK_ROWS", chunk_rows)
+    monkeypatch.setattr(SpectralModel, "_CHUNK_ROWS", chunk_rows)
     auto = SpectralPCA(tol_pct=tol, cross_validate=False).fit(w, c)
     assert auto.n_components_ == want
 
@@ -116,7 +117,7 @@ def test_component_choice_sees_a_bad_row_in_the_last_block(monkeypatch):
     c[-1] = valid_cumulative(np.eye(8)[3:4] + 1e-3)[0]
     full = SpectralPCA(n_components=7, cross_validate=False).fit(w, c)
     want = _fewest_within(full, c, 0.05)
-    monkeypatch.setattr(SpectralPCA, "_CHUNK_ROWS", 4)
+    monkeypatch.setattr(SpectralModel, "_CHUNK_ROWS", 4)
     assert SpectralPCA(cross_validate=False).fit(w, c).n_components_ == want
     assert want > 1
 
@@ -458,6 +459,35 @@ def test_a_build_does_not_import_scikit_learn(tmp_path):
     done = subprocess.run([sys.executable, "-c", code, str(tmp_path / "x.h5")],
                           capture_output=True, text=True, check=True)
     assert done.stdout.split() == ["False"]
+    # nor does reading it back, an interpolated query or the compression summary; the
+    # model handed to a user is the estimator
+    code = ("import sys; from phasedb import PhaseDB; db = PhaseDB.open(sys.argv[1]); "
+            "t = next(t for t in db.tissues if len(db.wavelengths(t)) > 1); "
+            "w = db.wavelengths(t); db.profile(t, (w[0] + w[1]) / 2); db.compression(t); "
+            "print('sklearn' in sys.modules); m = db.spectral_model(t); "
+            "print('sklearn' in sys.modules, type(m).__name__)")
+    done = subprocess.run([sys.executable, "-c", code, str(tmp_path / "x.h5")],
+                          capture_output=True, text=True, check=True)
+    assert done.stdout.split() == ["False", "True", "SpectralPCA"]
+
+
+def test_the_users_model_is_the_databases_numbers_with_scikit_learns_protocol(tmp_path):
+    from sklearn.base import clone
+
+    from phasedb import PhaseDB
+    from phasedb.database.db import shipped_data_files
+    from phasedb.spectral.pca import as_estimator
+
+    db = PhaseDB.build(shipped_data_files(), out=tmp_path / "x.h5")
+    t = next(t for t in db.tissues if len(db.wavelengths(t)) > 1)
+    inner, model = db._model(t), db.spectral_model(t)
+    assert type(inner) is SpectralModel and isinstance(model, SpectralPCA)
+    w = np.linspace(*model.wavelength_range_nm, 7)
+    assert np.array_equal(model.predict(w), inner.predict(w))
+    assert model.get_params() == clone(model).get_params()
+    assert as_estimator(model) is model
+    with pytest.raises(TypeError, match="takes a SpectralModel"):
+        as_estimator(object())
 
 
 # -- tables of profiles ---------------------------------------------------------------------
@@ -564,7 +594,7 @@ def test_a_chunked_build_never_reads_more_than_a_chunk_of_rows(tmp_path, monkeyp
     with h5py.File(path, "w") as f:
         g = f.create_group("tissues/tissue")
         g["wavelength_nm"], g["theta_upper_deg"], g["cumulative"] = w, 5.0 * np.arange(1, 10), c
-    monkeypatch.setattr(SpectralPCA, "_STORAGE_ROWS", 8)
+    monkeypatch.setattr(SpectralModel, "_STORAGE_ROWS", 8)
     reads = []
     real = dense.DenseTissue.read
     monkeypatch.setattr(dense.DenseTissue, "read",

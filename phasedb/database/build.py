@@ -22,7 +22,7 @@ from ..errors import DataFileError, ParameterError
 from ..measured.dense import DenseTissue, chunk_bounds
 from ..measured.profile import PROFILE_INTERPRETATION, ProfileTable
 from ..measured.store import STORE_MODES, DatabaseContents, TissueRecord
-from ..spectral import pca as _pca  # SpectralPCA, made on first use (scikit-learn)
+from ..spectral.pca import SpectralModel  # SpectralPCA's numbers, without scikit-learn
 
 __all__ = ["build_contents", "dense_records", "model_params", "SPECTRAL_MODEL",
            "SPECTRAL_PARAMS", "WAVELENGTH_MATCH_NM", "MAX_LOO_FOLDS", "MAX_COMPONENTS"]
@@ -81,7 +81,7 @@ def _check_store(store: str) -> str:
     return store
 
 
-def _check_met(name: str, model: SpectralPCA, tol: float, why: str) -> None:
+def _check_met(name: str, model: SpectralModel, tol: float, why: str) -> None:
     if model.reconstruction_error_pct_ > tol:
         raise ParameterError(
             f"--model-tolerance-pp {tol:g}: the best model of {name!r} ({model.n_components_} "
@@ -295,7 +295,7 @@ def _record(name, wavelengths, theta_upper_deg, cumulative, provenance, toleranc
     models = {}
     if wavelengths.size >= 2:  # one wavelength has no spectrum to model
         params = model_params(wavelengths.size, tolerance_pct)
-        model = _pca.SpectralPCA(**params).fit(wavelengths, cumulative)
+        model = SpectralModel(**params).fit(wavelengths, cumulative)
         if tolerance_pct is not None:
             _check_met(name, model, params["tol_pct"], ", every one kept")
         models[SPECTRAL_MODEL] = (model.storage_state(lambda a, b: cumulative[a:b])
@@ -353,7 +353,7 @@ def dense_records(tissues: Sequence[DenseTissue], *, tolerance_pct=None, store: 
         bounds = chunk_bounds(n, rows)
         params = model_params(n, tolerance_pct)
         params["cross_validate"] = False
-        model = _pca.SpectralPCA(**params)
+        model = SpectralModel(**params)
         if client is not None:
             k_cap = min(MAX_COMPONENTS, m)
             model.fit_dask(t.wavelength_nm, t, bounds, m, client=client, max_components=k_cap)

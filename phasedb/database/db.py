@@ -36,7 +36,7 @@ from ..errors import (
 from ..measured.inputs import path_argument
 from ..measured.loader import load_csv_table
 from ..measured.profile import PROFILE_INTERPRETATION, Profile
-from ..spectral import pca as _pca  # SpectralPCA, made on first use (scikit-learn)
+from ..spectral import pca as _pca  # SpectralModel; SpectralPCA made on first use (scikit-learn)
 from .build import SPECTRAL_MODEL, SPECTRAL_PARAMS, WAVELENGTH_MATCH_NM, build_contents, dense_records
 from ..measured.store import (LAYOUT_VERSION, DatabaseContents, TissueRecord, read_database,
                               write_and_read_database)
@@ -330,13 +330,13 @@ class PhaseDB:
         if rec.cumulative is not None:
             return rec.cumulative
         if tissue not in self._reconstructed:
-            model = self.spectral_model(tissue)
+            model = self._model(tissue)
             self._reconstructed[tissue] = model.inverse_transform(model.scores_)
         return self._reconstructed[tissue]
 
     def _measured_profile(self, tissue, rec, k) -> Profile:
         if rec.cumulative is None:
-            model = self.spectral_model(tissue)
+            model = self._model(tissue)
             recorded = float(model.profile_error_pct_[k])
             rms_pct = float(model.training_rms_pct_[k])
             return Profile(
@@ -360,7 +360,9 @@ class PhaseDB:
         return dict(rec.provenance) | {"source_hash": self.source_hash}
 
     def spectral_model(self, tissue: str) -> SpectralPCA:
-        """The fitted PCA model of ``tissue`` across wavelength, as stored in the database.
+        """The fitted PCA model of ``tissue`` across wavelength, as stored in the database: a
+        scikit-learn estimator (:class:`~phasedb.spectral.SpectralPCA`; its first use imports
+        scikit-learn).
 
         Raises
         ------
@@ -369,6 +371,11 @@ class PhaseDB:
         DatabaseError
             The stored model is damaged.
         """
+        return _pca.as_estimator(self._model(tissue))
+
+    def _model(self, tissue: str) -> "_pca.SpectralModel":
+        """:meth:`spectral_model` without scikit-learn's protocol (the same numbers): what
+        queries, reconstructions and ``info`` use, so that they import no scikit-learn."""
         if tissue in self._models:
             return self._models[tissue]
         rec = self._record(tissue)
@@ -378,10 +385,9 @@ class PhaseDB:
                 f"{tissue} is measured at {rec.wavelength_nm[0]:g} nm only, so it has no "
                 "model across wavelength; query that wavelength or pass extrapolate='clamp'"
             )
-        estimator = _pca.SpectralPCA  # made (scikit-learn imported) outside the errstate
         try:
             with np.errstate(over="raise", invalid="raise", divide="raise"):
-                model = estimator.from_state(state)
+                model = _pca.SpectralModel.from_state(state)
         except (ValueError, TypeError, KeyError, IndexError, ArithmeticError) as exc:  # crafted
             raise DatabaseError(
                 f"{self.path} is damaged: the spectral model of {tissue!r} is unreadable "
@@ -494,7 +500,7 @@ class PhaseDB:
             return self._measured_profile(tissue, rec, k)
         lo, hi = float(rec.wavelength_nm[0]), float(rec.wavelength_nm[-1])
         if lo < wl < hi:
-            model = self.spectral_model(tissue)
+            model = self._model(tissue)
             cum = model.predict([wl])[0]
             err = float(model.estimated_error_pct([wl])[0])
             return Profile(
@@ -550,7 +556,7 @@ class PhaseDB:
                "max_reconstruction_error_pct": None, "mean_reconstruction_error_pct": None,
                "loo_rms_pct": None, "model_storage": None}
         if SPECTRAL_MODEL in rec.models:
-            model = self.spectral_model(tissue)
+            model = self._model(tissue)
             err = model.profile_error_pct_
             out["components"] = int(model.n_components_)
             out["model_storage"] = dict(model.storage_)

@@ -62,6 +62,8 @@ from .interpolate import SCORE_AT_GAP, SCORE_INTERPOLATIONS, bracket
 
 __all__ = [
     "SpectralPCA",
+    "SpectralModel",
+    "as_estimator",
     "REPRESENTATIONS",
     "SCORE_INTERPOLATIONS",
     "STATE_VERSION",
@@ -241,13 +243,16 @@ def _float32_up(values) -> np.ndarray:
 
 
 # -- the estimator -------------------------------------------------------------------
-class _SpectralPCA:
+class SpectralModel:
     """PCA of a tissue's profiles across wavelength, with interpolated scores.
 
-    A scikit-learn estimator (``sklearn.base.BaseEstimator``: ``get_params``,
-    ``set_params``, ``clone`` and its ``repr`` read the hyperparameters of ``__init__``).
-    The class is made on first use of ``SpectralPCA`` (:func:`__getattr__`), so that
-    ``import phasedb`` does not import scikit-learn, which takes longer than phasedb itself.
+    Users meet it as :class:`SpectralPCA`, this class on scikit-learn's ``BaseEstimator``
+    (``get_params``, ``set_params``, ``clone`` and its ``repr`` read the hyperparameters of
+    ``__init__``), made on first use (:func:`__getattr__`) so that ``import phasedb`` does
+    not import scikit-learn, which takes longer than phasedb itself. The database builds,
+    reads and queries its models with this class alone (the same numbers: the estimator adds
+    methods only), because importing scikit-learn costs a build or a query more than its
+    arithmetic; :func:`as_estimator` gives such a model scikit-learn's protocol.
 
     Parameters
     ----------
@@ -338,16 +343,6 @@ class _SpectralPCA:
         self.pseudocount = pseudocount
         self.tol_pct = tol_pct
         self.cross_validate = cross_validate
-
-    # -- scikit-learn protocol: get_params, clone and repr come from BaseEstimator ------
-    def set_params(self, **params) -> "SpectralPCA":
-        """Set hyperparameters (scikit-learn's ``set_params``); an unknown name is refused
-        in one line that lists the valid ones."""
-        names = self._get_param_names()
-        for k in params:
-            if k not in names:
-                raise unknown_name_error("SpectralPCA parameter", k, names)
-        return super().set_params(**params)
 
     def _check_params(self):
         rep = lookup(REPRESENTATIONS, self.representation, "representation")
@@ -1242,15 +1237,38 @@ def holdout_rms_pct(wavelengths_nm, cumulative, predict, held_out, **context) ->
 # -- the class, made on first use ----------------------------------------------------------
 @functools.lru_cache(maxsize=None)
 def _estimator() -> type:
-    """``SpectralPCA``: :class:`_SpectralPCA` on scikit-learn's ``BaseEstimator``, made once
+    """``SpectralPCA``: :class:`SpectralModel` on scikit-learn's ``BaseEstimator``, made once
     (and kept in this module's namespace, where pickle and later lookups find it)."""
     from sklearn.base import BaseEstimator
 
-    cls = type("SpectralPCA", (_SpectralPCA, BaseEstimator),
+    def set_params(self, **params) -> "SpectralPCA":
+        """Set hyperparameters (scikit-learn's ``set_params``); an unknown name is refused
+        in one line that lists the valid ones."""
+        names = self._get_param_names()
+        for k in params:
+            if k not in names:
+                raise unknown_name_error("SpectralPCA parameter", k, names)
+        return BaseEstimator.set_params(self, **params)
+
+    # get_params, clone and repr come from BaseEstimator
+    cls = type("SpectralPCA", (SpectralModel, BaseEstimator),
                {"__module__": __name__, "__qualname__": "SpectralPCA",
-                "__doc__": _SpectralPCA.__doc__})
+                "__doc__": SpectralModel.__doc__, "set_params": set_params})
     globals()["SpectralPCA"] = cls
     return cls
+
+
+def as_estimator(model: SpectralModel) -> "SpectralPCA":
+    """The same fitted model with scikit-learn's protocol: a :class:`SpectralPCA` holding
+    ``model``'s hyperparameters and fitted arrays (shared, not copied; nothing is refitted)."""
+    cls = _estimator()
+    if isinstance(model, cls):
+        return model
+    if type(model) is not SpectralModel:
+        raise TypeError(f"as_estimator takes a SpectralModel, got {type(model).__name__}")
+    est = object.__new__(cls)
+    est.__dict__.update(model.__dict__)
+    return est
 
 
 def __getattr__(name: str):
