@@ -430,18 +430,22 @@ def test_changed_family_steps_drop_the_cached_core(tmp_path):
     import shutil
     from pathlib import Path
 
+    from phasedb.phase import family_kernels
+    from phasedb.phase.numba_cache import compiled_in_sources, drop_stale_module_cache
+
+    assert Path(family_kernels.__file__).resolve() in compiled_in_sources(K.polar.__file__)
     p = pack_phase(FournierForand(1.1, 3.5))
     K.sample_scatter(p.kind, p.real, p.index, 0.5, 0.5)  # compiled and cached now
     cache = Path(K.sample_scatter._cache._cache_path)
-    for f in cache.glob("kernels.*.nb[ic]"):  # a copy: other tests load the real one
+    for f in cache.glob("polar.*.nb[ic]"):  # a copy: other tests load the real one
         shutil.copy(f, tmp_path)
-    shutil.copy(cache / "phasedb-core-families.sha256", tmp_path)
-    assert K.drop_stale_cache(tmp_path) is False  # the steps have not changed since
-    (tmp_path / "phasedb-core-families.sha256").write_text("other steps")
-    assert list(tmp_path.glob("kernels.sample_scatter*.nbi"))
-    assert K.drop_stale_cache(tmp_path) is True
-    assert not list(tmp_path.glob("kernels.*.nb[ic]"))
-    assert K.drop_stale_cache(tmp_path) is False
+    shutil.copy(cache / "polar.compiled-in.sha256", tmp_path)
+    assert drop_stale_module_cache(K.polar, tmp_path) is False  # unchanged since
+    (tmp_path / "polar.compiled-in.sha256").write_text("other steps")
+    assert list(tmp_path.glob("polar.sample_scatter*.nbi"))
+    assert drop_stale_module_cache(K.polar, tmp_path) is True
+    assert not list(tmp_path.glob("polar.*.nb[ic]"))
+    assert drop_stale_module_cache(K.polar, tmp_path) is False
 
 
 # -- fits ---------------------------------------------------------------------------------------

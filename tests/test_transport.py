@@ -386,9 +386,9 @@ def test_a_changed_core_drops_the_cached_photon_loop(tmp_path):
     cache = Path(kernel.trace_serial._cache._cache_path)
     for f in cache.glob("kernel.*.nb[ic]"):  # work on a copy: other tests load the real one
         shutil.copy(f, tmp_path)
-    shutil.copy(cache / "phasedb-transport-core.sha256", tmp_path)
+    shutil.copy(cache / "kernel.compiled-in.sha256", tmp_path)
     assert kernel.drop_stale_cache(tmp_path) is False  # the core has not changed since
-    (tmp_path / "phasedb-transport-core.sha256").write_text("another core")
+    (tmp_path / "kernel.compiled-in.sha256").write_text("another core")
     assert list(tmp_path.glob("kernel._trace_batch*.nbi"))
     assert kernel.drop_stale_cache(tmp_path) is True
     assert not list(tmp_path.glob("kernel.*.nb[ic]"))

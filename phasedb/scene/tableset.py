@@ -412,7 +412,7 @@ class TableSet:
 
     def _compiled_inputs(self, m, w, between, extrapolate):
         """Contiguous material codes and wavelengths for the compiled core, which checks
-        them as it reads them (:func:`phasedb.phase.kernels._tableset_rows`)."""
+        them as it reads them (:func:`phasedb.phase.kernels.tableset._tableset_rows`)."""
         self._check_between(between)
         self._check_extrapolate(extrapolate)
         return (np.ascontiguousarray(m, dtype=np.intp).ravel(),

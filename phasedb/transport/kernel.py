@@ -382,28 +382,23 @@ def trace_parallel(counts, states, lay, n_media, launch, kind, real, ro, index, 
 
 
 def drop_stale_cache(folder=None) -> bool:
-    """Drop this module's numba cache when the compiled core it inlines has changed.
+    """Drop this module's numba cache when a file it compiles in has changed.
 
     numba's ``cache=True`` keys a compiled function on its own source file only; the photon
     loop inlines the core's steps (:mod:`phasedb.phase.kernels`, reading the layout of
-    :mod:`phasedb.phase.packing`), so after a change there alone the cached loop would keep
-    the old steps (and the families' steps of :mod:`phasedb.phase.family_kernels`). The
-    fingerprint of the three files is kept beside the cache; when it differs
-    the cached loop is deleted and numba compiles it afresh. Returns True if it was dropped.
-    Runs at import; a cache folder that cannot be written is left to numba. ``folder``
-    (default: where numba caches this module) is for tests.
+    :mod:`phasedb.phase.packing`, with the families' steps of
+    :mod:`phasedb.phase.family_kernels`) and the tallies, so after a change there alone the
+    cached loop would keep the old steps. The fingerprint of every file it compiles in
+    (:func:`phasedb.phase.numba_cache.compiled_in_sources`) is kept beside the cache; when it
+    differs the cached loop is deleted and numba compiles it afresh. Returns True if it was
+    dropped. Runs at import; a cache folder that cannot be written is left to numba.
+    ``folder`` (default: where numba caches this module) is for tests.
     """
-    from ..phase import family_kernels, packing
-    from ..phase import kernels as core
-    from ..phase.numba_cache import drop_stale_numba_cache
+    import sys
 
-    try:
-        cache = trace_serial._cache._cache_path if folder is None else folder
-    except AttributeError:  # another numba: numba decides
-        return False
-    return drop_stale_numba_cache(
-        __file__, cache, [core.__file__, packing.__file__, family_kernels.__file__],
-        "phasedb-transport-core.sha256")
+    from ..phase.numba_cache import drop_stale_module_cache
+
+    return drop_stale_module_cache(sys.modules[__name__], folder)
 
 
 drop_stale_cache()
