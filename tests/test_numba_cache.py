@@ -86,7 +86,7 @@ def test_every_compiled_module_fingerprints_its_sources_at_import(tmp_path):
     leaves their fingerprint in its cache folder: it runs the drop before any use."""
     names = [n for n in _compiled_modules()
              if compiled_in_sources(importlib.import_module(n).__file__)]
-    assert "phasedb.transport.kernel" in names and "phasedb.phase.kernels.batch" in names
+    assert "phasedb.transport.photon_loop" in names and "phasedb.phase.kernels.batch" in names
     code = textwrap.dedent("""
         import hashlib, importlib, json, sys
         from pathlib import Path

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from phasedb.phase.hg import HenyeyGreenstein, TwoTermHG
 from phasedb.transport import Layer, Sample, load_result, run
-from phasedb.transport.kernel import fresnel
+from phasedb.transport.photon_loop import fresnel
 from phasedb.transport.runner import batch_counts, batch_states
 
 iadpython = pytest.importorskip("iadpython")
@@ -380,19 +380,19 @@ def test_a_changed_core_drops_the_cached_photon_loop(tmp_path):
     import shutil
     from pathlib import Path
 
-    from phasedb.transport import kernel
+    from phasedb.transport import photon_loop
 
     run(slab(0.9, 1.0, 0.5), photons=10, threads=1)  # the loop is in numba's cache now
-    cache = Path(kernel.trace_serial._cache._cache_path)
-    for f in cache.glob("kernel.*.nb[ic]"):  # work on a copy: other tests load the real one
+    cache = Path(photon_loop.trace_serial._cache._cache_path)
+    for f in cache.glob("photon_loop.*.nb[ic]"):  # a copy: other tests load the real one
         shutil.copy(f, tmp_path)
-    shutil.copy(cache / "kernel.compiled-in.sha256", tmp_path)
-    assert kernel.drop_stale_cache(tmp_path) is False  # the core has not changed since
-    (tmp_path / "kernel.compiled-in.sha256").write_text("another core")
-    assert list(tmp_path.glob("kernel._trace_batch*.nbi"))
-    assert kernel.drop_stale_cache(tmp_path) is True
-    assert not list(tmp_path.glob("kernel.*.nb[ic]"))
-    assert kernel.drop_stale_cache(tmp_path) is False
+    shutil.copy(cache / "photon_loop.compiled-in.sha256", tmp_path)
+    assert photon_loop.drop_stale_cache(tmp_path) is False  # the core has not changed since
+    (tmp_path / "photon_loop.compiled-in.sha256").write_text("another core")
+    assert list(tmp_path.glob("photon_loop._trace_batch*.nbi"))
+    assert photon_loop.drop_stale_cache(tmp_path) is True
+    assert not list(tmp_path.glob("photon_loop.*.nb[ic]"))
+    assert photon_loop.drop_stale_cache(tmp_path) is False
 
 
 def test_oblique_beam_through_an_absorber_and_a_glass_plate():

@@ -11,14 +11,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .kernel import fresnel
+from .photon_loop import fresnel
 from .sample import Sample
 
 __all__ = ["Geometry", "geometry"]
 
 
 class Geometry(NamedTuple):
-    """Arrays for :func:`phasedb.transport.kernel.trace_serial`.
+    """Arrays for :func:`phasedb.transport.photon_loop.trace_serial`.
 
     Attributes
     ----------

@@ -25,7 +25,7 @@ import numpy as np
 from ..cluster import dask_client
 from ..errors import ParameterError
 from .geometry import geometry
-from .kernel import grid_array, trace_parallel, trace_serial
+from .photon_loop import grid_array, trace_parallel, trace_serial
 from .phases import pack_stack, resolve_phases
 from .result import TransportResult
 from .sample import Sample, check_photons, check_seed

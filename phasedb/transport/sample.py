@@ -394,7 +394,7 @@ class Sample:
         a ratio of indices may overflow once squared (Fresnel, critical angles), and a
         packet's number of steps may be beyond counting (see :data:`MAX_STEPS`).
         """
-        from .kernel import WEIGHT_THRESHOLD
+        from .photon_loop import WEIGHT_THRESHOLD
 
         n_all = [self.n_above, self.n_below] + [lay.n for lay in self.layers]
         if max(n_all) / min(n_all) > MAX_INDEX_RATIO:
