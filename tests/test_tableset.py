@@ -17,7 +17,7 @@ from phasedb.errors import DatabaseError, ParameterError, WavelengthError
 from phasedb.measured.sealed import seal
 from phasedb.scene.scene import Scene
 from phasedb.phase.table import LookupTable
-from phasedb.scene.accuracy import table_bin_error_pct
+from phasedb.scene.table_accuracy import table_bin_error_pct
 from phasedb.scene.build import build_tables
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "skin_slab.toml"

@@ -19,7 +19,7 @@ from ..errors import DataFileError
 from ..measured.profile import Profile
 from ..numerics import lookup, one_minus_cos
 from ..phase.table import TABLE_METHODS, LookupTable
-from ..scene.accuracy import table_bin_error_pct, table_model_for
+from ..scene.table_accuracy import table_bin_error_pct, table_model_for
 from .metadata import profile_metadata
 from .target import ExportFormat
 

@@ -11,7 +11,7 @@ from ..database.db import PhaseDB
 from ..errors import ParameterError
 from ..numerics import MAX_CALL_BYTES
 from ..phase.table import TABLE_METHODS, LookupTable
-from .accuracy import cdf_distance, sized_by_bins, table_bin_error_pct
+from .table_accuracy import cdf_distance, sized_by_bins, table_bin_error_pct
 from .io import MaterialData
 from .scene import Scene
 from .tableset import TableSet

@@ -280,7 +280,7 @@ def _read_open(f, path, max_bytes) -> dict:
     if not np.all(np.isfinite(grid["cdf_error"])) or np.any(grid["cdf_error"] < 0):
         raise damaged("cdf_error holds values that are not finite and >= 0")
     # +inf is a bin error the builder states: a bin the profile leaves empty that the table
-    # gives weight (scene.accuracy.table_bin_error_pct); NaN or a negative error is not.
+    # gives weight (scene.table_accuracy.table_bin_error_pct); NaN or a negative error is not.
     if np.any(np.isnan(grid["bin_error_pct"])) or np.any(grid["bin_error_pct"] < 0):
         raise damaged("bin_error_pct holds values that are NaN or negative")
     # Every table's last node within its theta_max (kind "mu": 1 - cos theta_max).

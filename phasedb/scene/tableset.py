@@ -59,7 +59,7 @@ from ..phase.compiled import COMPILED_MIN_SAMPLES, compiled_core, compiled_if_re
 from ..phase.packing import KIND_TABLE_THETA, split_cells, stream_key
 from ..phase.table import TABLE_METHODS, LookupTable, breakpoint_grid
 from ..spectral.interpolate import bracket
-from .accuracy import table_bin_error_pct, table_model_for
+from .table_accuracy import table_bin_error_pct, table_model_for
 from .io import read_tableset, write_tableset
 
 __all__ = ["TableSet", "load_tables"]
