@@ -1,7 +1,7 @@
 """Validation: everything that measures phasedb against references and reports it.
 
 Experiments: ``goniometer`` (the virtual goniometer and Monte Carlo noise floors),
-``experiments`` (the published experiments), ``accuracy`` (HG sampler accuracy against
+``experiments`` (the published experiments), ``hg_accuracy`` (HG sampler accuracy against
 ``hg_reference``, 50-digit mpmath references of HG's cdf and ppf), ``tradeoff`` (speed against
 error of the table samplers), ``transport_check`` (the transport against adding-doubling and
 van de Hulst), ``mcml_check`` (the transport against MCML 1.2.2's shipped sample output),

@@ -129,7 +129,7 @@ def run(names=None, *, quick: bool = False):
 def _bench_hg(quick: bool):
     """HG sampling throughput vs numpy's uniform generator; textbook vs exact accuracy."""
     from ..phase.hg import HenyeyGreenstein
-    from .accuracy import hg_accuracy, textbook_hg_cos
+    from .hg_accuracy import hg_accuracy, textbook_hg_cos
 
     n = 100_000 if quick else 2_000_000
     repeat = 3 if quick else 7

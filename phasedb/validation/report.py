@@ -279,7 +279,7 @@ def _section_hg_accuracy(ctx: ReportContext) -> str:
             "## The HG baseline: exact sampling\n\n"
             "Skipped: the 50-digit reference needs mpmath (pip install 'phasedb[test]').\n"
         )
-    from .accuracy import hg_accuracy
+    from .hg_accuracy import hg_accuracy
 
     rows = hg_accuracy(60 if ctx.quick else 600)
     ctx.results["hg_accuracy"] = rows
