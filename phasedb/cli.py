@@ -187,7 +187,7 @@ def _add_build(sub):
         dense = list(args.hdf5)
         _refuse_out_over_inputs(args.out, *(("measurement file", f) for f in files + dense))
         if args.mie:
-            from .spectral.phantoms import mie_dataset
+            from .spectral.mie_datasets import mie_dataset
 
             cache = default_database_path().parent
             dense += [mie_dataset(name, cache, step_nm=args.mie_step_nm, bin_deg=args.mie_bin_deg)

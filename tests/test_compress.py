@@ -22,7 +22,7 @@ from phasedb.measured.sealed import seal
 from phasedb.measured.store import LAYOUT_VERSION
 from phasedb.measured.store import read_database
 from phasedb.spectral.pca import SpectralPCA
-from phasedb.spectral.phantoms import mie_dataset, write_intralipid
+from phasedb.spectral.mie_datasets import mie_dataset, write_intralipid
 
 ROOT = Path(__file__).resolve().parent.parent
 TOL = 0.05

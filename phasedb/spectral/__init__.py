@@ -3,7 +3,8 @@
 ``pca`` holds the :class:`SpectralPCA` estimator (scikit-learn contract) and its
 representations, ``interpolate`` the one wavelength interpolation of arrays that the model, the
 database and the table sets share, ``crossval`` the leave-one-wavelength-out framework with its
-baselines (direct interpolation, nearest, HG with interpolated g), and ``mie`` the Mie
-generator of dense synthetic profiles. It may import the foundation, :mod:`phasedb.measured`
+baselines (direct interpolation, nearest, HG with interpolated g), ``mie`` the Mie
+generator of dense synthetic profiles (``mie_suspension`` its distribution) and
+``mie_datasets`` the dense Mie datasets written and cached as build inputs. It may import the foundation, :mod:`phasedb.measured`
 and :mod:`phasedb.phase`, nothing above.
 """

@@ -626,7 +626,7 @@ def _bench_storage(quick: bool):
     import tempfile
 
     from ..database.db import PhaseDB, default_database_path
-    from ..spectral.phantoms import mie_dataset
+    from ..spectral.mie_datasets import mie_dataset
     from ..validation.compression import FULL_GRID, QUICK_GRID
 
     grids = {"intralipid": QUICK_GRID if quick else FULL_GRID,

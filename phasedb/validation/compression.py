@@ -1,6 +1,6 @@
 """The report's Compression section: a dense dataset stored as PCA models at several tolerances.
 
-On the Intralipid-10% phantom computed by Mie theory (:mod:`phasedb.spectral.phantoms`;
+On the Intralipid-10% phantom computed by Mie theory (:mod:`phasedb.spectral.mie_datasets`;
 400-1000 nm every 1 nm on 0.5-degree bins over the full sphere, or a reduced grid with
 ``--quick``), :func:`compression_study` builds one ``--store model`` database per
 tolerance and measures, in the run: the components kept, stored bytes and compression
@@ -67,7 +67,7 @@ def compression_study(*, quick: bool = False, cache_dir=None, rng=None) -> dict:
     from ..database.db import default_database_path
     from ..spectral.interpolate import linear
     from ..spectral.pca import SpectralPCA
-    from ..spectral.phantoms import mie_dataset
+    from ..spectral.mie_datasets import mie_dataset
 
     grid = QUICK_GRID if quick else FULL_GRID
     cache = Path(cache_dir) if cache_dir is not None else default_database_path().parent
