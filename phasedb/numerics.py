@@ -26,11 +26,8 @@ as_float(x, name), as_result(a, dtype)
     The scalar and dtype convention of every distribution: computed in float64, returned
     in the input's float32/float16 dtype if it had one, a numpy scalar for scalar input.
 
-Classes
--------
-DistributionMixin
-    The parts of the one distribution interface that follow from ``pdf`` and ``cdf``
-    (``pdf_theta``, ``bin_fractions``), shared by every distribution over the polar angle.
+The distribution interface itself (``pdf_theta`` and ``bin_fractions`` from ``pdf`` and
+``cdf``) is :class:`phasedb.distribution.DistributionMixin`.
 """
 
 from __future__ import annotations
@@ -45,7 +42,7 @@ from .errors import ParameterError, ParameterTypeError, unknown_name_error
 
 __all__ = ["as_rng", "check_probabilities", "one_minus_cos", "theta_from_one_minus_cos", "lookup",
            "numeric_array", "real_number", "check_size", "check_memory", "MAX_CALL_BYTES",
-           "as_float", "as_result", "as_number", "check_bin_edges", "DistributionMixin", "DECIMAL_PATTERN",
+           "as_float", "as_result", "as_number", "check_bin_edges", "DECIMAL_PATTERN",
            "parse_number", "parse_count"]
 
 #: A plain decimal number: ASCII digits, an optional point and an optional exponent. Python's
@@ -251,53 +248,3 @@ def check_bin_edges(edges) -> np.ndarray:
             f"got shape {e.shape}"
         )
     return e
-
-
-class DistributionMixin:
-    """The derived half of the distribution interface, for every distribution over theta.
-
-    The interface (each class states its own formulas): ``pdf(theta)`` the density **per
-    steradian** (the rendering convention: ``int pdf dOmega = 1``, ``dOmega = 2 pi sin
-    theta dtheta``), ``pdf_theta(theta)`` the density in theta (``int_0^pi pdf_theta dtheta
-    = 1``), ``cdf(theta)`` the fraction within ``theta`` of forward, ``ppf(q)`` its inverse,
-    ``sample(size, *, rng)`` polar angles, ``sample_directions(incident, size, *, rng)``
-    unit vectors, ``mean_cosine``, ``bin_fractions(edges)`` exact bin probabilities. Angles
-    in radians; scalar input gives a numpy scalar, float32 input gives float32.
-
-    This mixin supplies ``pdf_theta`` and ``bin_fractions`` from ``pdf`` and ``cdf``.
-    """
-
-    def pdf_theta(self, theta):
-        """Density in theta (per radian): ``2 pi sin(theta) pdf(theta)``; shape and dtype of ``theta``.
-
-        Integrates to 1 over ``[0, pi]`` in ``d theta`` (scipy.stats' convention), unlike
-        :meth:`pdf`, which is per steradian. At ``theta = 0`` and ``pi`` it is 0 where
-        ``pdf`` is finite.
-        """
-        t, dtype = as_float(theta, "theta")
-        dens = np.asarray(self.pdf(t), dtype=np.float64)
-        with np.errstate(invalid="ignore"):
-            out = 2.0 * np.pi * np.sin(np.clip(t, 0.0, np.pi)) * dens
-        # A finite density vanishes at the poles; an infinite one (a delta) stays infinite.
-        out = np.where(dens == 0, 0.0, np.where(np.isinf(dens), np.inf, out))
-        return as_result(np.where(np.isnan(t), np.nan, out), dtype)
-
-    def bin_fractions(self, edges):
-        """Exact probabilities of the bins ``[edges[i], edges[i+1])`` (radians), from the cdf.
-
-        Parameters
-        ----------
-        edges : array_like, shape (m + 1,)
-            Strictly increasing bin edges in radians.
-
-        Returns
-        -------
-        ndarray of float64, shape (m,)
-            Not renormalised: they sum to 1 when the bins cover the distribution's support.
-        """
-        e = check_bin_edges(edges)
-        left = getattr(self, "cdf_left", None)
-        c = np.array(left(e) if callable(left) else self.cdf(e), dtype=np.float64)
-        c[-1] = self.cdf(e[-1])
-        c[e <= 0] = 0.0
-        return np.diff(c)

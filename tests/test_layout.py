@@ -20,7 +20,7 @@ ROOT = Path(phasedb.__file__).resolve().parent
 
 #: Layer of each top-level part of the package (lower numbers lie below).
 LAYERS = {
-    "errors": 0, "jsonable": 0, "numerics": 0, "geometry": 0, "cluster": 0,
+    "errors": 0, "jsonable": 0, "numerics": 0, "geometry": 0, "cluster": 0, "distribution": 0,
     "measured": 1,
     "phase": 2,
     "spectral": 3,
@@ -31,7 +31,7 @@ LAYERS = {
     "validation": 7,
     "cli": 8,
 }
-FOUNDATION = {"errors", "jsonable", "numerics", "geometry", "cluster"}
+FOUNDATION = {"errors", "jsonable", "numerics", "geometry", "cluster", "distribution"}
 
 
 def _modules():

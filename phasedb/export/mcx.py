@@ -62,7 +62,8 @@ import numpy as np
 from ..errors import DataFileError, ParameterError
 from ..measured.profile import Profile
 from ..geometry import sample_directions
-from ..numerics import DistributionMixin, as_float, as_rng, as_result, check_probabilities
+from ..distribution import DistributionMixin
+from ..numerics import as_float, as_rng, as_result, check_probabilities
 from ..phase.table import DEFAULT_METHOD, TABLE_METHODS, LookupTable
 from .metadata import profile_metadata
 from .mitsuba import theta_from_mu

@@ -52,7 +52,8 @@ import numpy as np
 from ..errors import DataFileError, ParameterError
 from ..measured.profile import Profile
 from ..geometry import sample_directions
-from ..numerics import (DistributionMixin, as_float, as_result, as_rng, check_probabilities,
+from ..distribution import DistributionMixin
+from ..numerics import (as_float, as_result, as_rng, check_probabilities,
                         theta_from_one_minus_cos)
 from ..numerics import check_size as check_sample_size
 from .sizes import check_size

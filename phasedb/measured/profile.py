@@ -31,7 +31,8 @@ import numpy as np
 
 from ..errors import ParameterError, unknown_name_error
 from ..geometry import sample_directions
-from ..numerics import (DistributionMixin, as_float, as_result, as_rng, check_probabilities,
+from ..distribution import DistributionMixin
+from ..numerics import (as_float, as_result, as_rng, check_probabilities,
                         numeric_array, real_number,
                         check_size, lookup, one_minus_cos,
                         theta_from_one_minus_cos)

@@ -45,7 +45,8 @@ import math
 import numpy as np
 
 from ..errors import ParameterError
-from ..numerics import (DistributionMixin, as_float, as_number, as_result, as_rng,
+from ..distribution import DistributionMixin
+from ..numerics import (as_float, as_number, as_result, as_rng,
                         check_probabilities, check_size)
 from .hg import distribution_directions, step_directions
 from .inverse import invert_cdf, quantile_nodes

@@ -72,7 +72,8 @@ import math
 import numpy as np
 
 from ..errors import ParameterError, ParameterTypeError
-from ..numerics import DistributionMixin, as_float, as_result, as_rng, check_probabilities, check_size
+from ..distribution import DistributionMixin
+from ..numerics import as_float, as_result, as_rng, check_probabilities, check_size
 from ..geometry import (assemble_directions, batch_shape, direction_output,
                         store_directions, unit_vectors)
 from .compiled import COMPILED_MIN_SAMPLES, compiled_core, compiled_directions

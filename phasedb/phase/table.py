@@ -76,7 +76,8 @@ import numpy as np
 
 from ..errors import ParameterError, ParameterTypeError
 from ..measured.profile import Profile
-from ..numerics import (DistributionMixin, as_float, as_result, as_rng, check_probabilities,
+from ..distribution import DistributionMixin
+from ..numerics import (as_float, as_result, as_rng, check_probabilities,
                         check_size, lookup, numeric_array,
                         one_minus_cos, theta_from_one_minus_cos)
 from .compiled import COMPILED_MIN_SAMPLES, compiled_core, compiled_if_ready

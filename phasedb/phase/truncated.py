@@ -23,7 +23,8 @@ import math
 import numpy as np
 
 from ..errors import ParameterError
-from ..numerics import DistributionMixin, as_float, as_result, as_rng, check_probabilities, check_size
+from ..distribution import DistributionMixin
+from ..numerics import as_float, as_result, as_rng, check_probabilities, check_size
 from .hg import HenyeyGreenstein
 from .packing import register_packer
 
