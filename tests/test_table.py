@@ -488,3 +488,21 @@ def test_pdf_at_the_forward_direction(sc436):
         assert np.isfinite(p0) and p0 > 0
         assert float(t.pdf(1e-6)) == pytest.approx(p0, rel=1e-9)
         assert p0 == pytest.approx(t.q_nodes[1] / (t.nodes[1] * 2 * np.pi), rel=1e-12)
+
+
+def test_table_kinds_are_one_vocabulary():
+    """Every method's kind names a TABLE_KINDS entry, whose code is the packed kind; an
+    unknown kind is refused with the valid names."""
+    from phasedb.errors import ParameterError
+    from phasedb.phase.packing import TABLE_KINDS, pack_table
+
+    assert {m.kind for m in TABLE_METHODS.values()} == set(TABLE_KINDS)
+    for name, kind in TABLE_KINDS.items():
+        packed = pack_table(name, [0.0, 1.0], [0.0, 1.0], 1.0)
+        assert packed.kind == kind.code
+    for method in TABLE_METHODS:
+        t = LookupTable.from_profile(Profile("kinds", 500.0, [10.0, 20.0, 30.0],
+                                             [0.5, 0.8, 1.0]), method=method, size=4)
+        assert t.packed().kind == TABLE_KINDS[TABLE_METHODS[method].kind].code
+    with pytest.raises(ParameterError, match="step"):
+        pack_table("linear", [0.0, 1.0], [0.0, 1.0], 1.0)

@@ -9,11 +9,13 @@ module imports none of them (and building or packing a distribution never import
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from types import MappingProxyType
+from typing import Mapping, NamedTuple
 
 import numpy as np
 
 from ..errors import ParameterError
+from ..numerics import lookup
 
 __all__ = [
     "PackedPhase",
@@ -36,6 +38,8 @@ __all__ = [
     "KIND_GK",
     "KIND_FF",
     "LOBE_KINDS",
+    "TABLE_KINDS",
+    "TableKind",
 ]
 
 _PACKERS: dict = {}
@@ -64,6 +68,29 @@ KIND_GK = 8
 KIND_FF = 9
 #: The kinds whose samples draw a third uniform, the lobe's (mixtures of two shapes).
 LOBE_KINDS = frozenset({KIND_TWO_TERM_HG, KIND_MHG, KIND_IHG})
+
+
+class TableKind(NamedTuple):
+    """How a look-up table's stored values are read: the one vocabulary of table kinds.
+
+    A table method (:data:`phasedb.phase.table.TABLE_METHODS`), a table set and its file,
+    the text and Mitsuba exports all name a table's kind by :attr:`name`; :attr:`code` is
+    the same kind packed for the compiled core.
+    """
+
+    name: str  # "step", "theta" or "mu"
+    code: int  # its KIND_TABLE_* in a PackedPhase
+    units: str  # of the stored values
+    values: str  # what the stored values are
+
+
+#: The table kinds by name: the published step table, tables read linearly in theta and
+#: tables read linearly in ``1 - cos theta`` between their breakpoints.
+TABLE_KINDS: Mapping[str, TableKind] = MappingProxyType({k.name: k for k in (
+    TableKind("step", KIND_TABLE_STEP, "rad", "entry k is the angle at q = k/T"),
+    TableKind("theta", KIND_TABLE_THETA, "rad", "values are theta at its breakpoints q_j"),
+    TableKind("mu", KIND_TABLE_MU, "1", "values are 1 - cos(theta) at its breakpoints q_j"),
+)})
 
 class PackedPhase(NamedTuple):
     """A phase function flattened into arrays a jitted loop can take.
@@ -198,7 +225,7 @@ def pack_two_term_hg(g1: float, g2: float, weight: float) -> PackedPhase:
 
 
 def pack_table(kind_name: str, q_nodes, values, theta_max: float, guide=None) -> PackedPhase:
-    """A look-up table: ``kind_name`` is "step", "theta" or "mu".
+    """A look-up table of the kind ``kind_name`` (a key of :data:`TABLE_KINDS`).
 
     Parameters
     ----------
@@ -216,13 +243,14 @@ def pack_table(kind_name: str, q_nodes, values, theta_max: float, guide=None) ->
         are ``j / T`` and the interval is ``floor(q T)``.
     """
     theta_max = float(theta_max)
-    if kind_name == "step":
+    code = lookup(TABLE_KINDS, kind_name, "table kind").code
+    if code == KIND_TABLE_STEP:
         e = np.asarray(values, dtype=np.float64)
         real = np.concatenate([[theta_max], e, e[-1:]])
         index = np.array([e.size, 0], dtype=np.int64)
         return PackedPhase(KIND_TABLE_STEP, real, index)
     real, index = _table_arrays(q_nodes, values, theta_max, guide)
-    if kind_name == "mu":
+    if code == KIND_TABLE_MU:
         # The top node caps the read-out: no larger than 1 - cos(theta_max) (a float32
         # node may have rounded above it).
         top = 3 * int(index[0]) + 2  # n_T

@@ -262,7 +262,7 @@ def smallest_table(make, error, target_error: float, *, max_size: int, what: str
 class _Method:
     name: str
     model: str  # "linear-theta", "linear-mu", "pchip-mu" (for Profile sources)
-    kind: str  # "step", "theta" (read linearly in theta), "mu" (linearly in 1 - cos theta)
+    kind: str  # a key of phasedb.phase.packing.TABLE_KINDS: "step", "theta" or "mu"
     summary: str
 
 

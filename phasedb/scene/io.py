@@ -47,6 +47,7 @@ from ..measured.sealed import (USERBLOCK_BYTES, check_hard_links, check_version,
                                open_sealed, read_array, seal)
 from ..measured.profile import SOURCES as PROFILE_SOURCES
 from ..measured.store import read_attrs, write_attrs
+from ..phase.packing import TABLE_KINDS
 from ..phase.table import TABLE_METHODS, breakpoint_grid
 from ..measured.inputs import path_argument
 from ..measured.loader import TISSUE_NAME_PATTERN
@@ -100,13 +101,10 @@ def write_tableset(tmp, ts) -> None:
         ds = f.create_dataset("wavelength_nm", data=ts.wavelengths_nm)
         ds.attrs["units"] = "nm"
         ds = f.create_dataset("nodes", data=ts.nodes)
-        ds.attrs["units"] = "1" if ts.kind == "mu" else "rad"
+        ds.attrs["units"] = TABLE_KINDS[ts.kind].units
         ds.attrs["description"] = (
             "every table's nodes end to end; table (i, k) is "
-            "nodes[offset[i,k] : offset[i,k] + count[i,k]]; "
-            + ("values are 1 - cos(theta) at its breakpoints q_j" if ts.kind == "mu"
-               else "entry k is the angle at q = k/T" if ts.kind == "step"
-               else "values are theta at its breakpoints q_j")
+            "nodes[offset[i,k] : offset[i,k] + count[i,k]]; " + TABLE_KINDS[ts.kind].values
         )
         for name, unit in (("size", "1"), ("offset", "1"), ("theta_max", "rad"),
                            ("cdf_error", "1"), ("bin_error_pct", "%")):
