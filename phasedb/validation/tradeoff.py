@@ -264,7 +264,7 @@ def tradeoff_study(db, *, quick: bool = False, rng=None, n: int | None = None,
         ``skipped``), ``interpolated`` (tissue, wavelength_nm, source), ``n``, ``repeat``,
         ``uniforms_seconds``.
     """
-    from .bench import best_times_s
+    from .timing import best_times_s
     from ..phase.fit import fit_hg, hg_bin_fractions
     from ..phase.hg import HenyeyGreenstein
     from ..numerics import as_rng
