@@ -1218,9 +1218,9 @@ def _add_bench(sub):
     )
 
     def run(args):
-        from .validation import bench
+        from .bench import run as run_benchmarks
 
-        return bench.run(args.only, quick=args.quick)
+        return run_benchmarks(args.only, quick=args.quick)
 
     p.set_defaults(func=run)
 

@@ -12,7 +12,7 @@ import math
 import pytest
 
 from phasedb.errors import ParameterError
-from phasedb.validation import bench
+from phasedb import bench
 
 
 @pytest.fixture(scope="module")

@@ -318,7 +318,7 @@ def test_resolution_counts_the_value_cells_only(monkeypatch):
 
 
 def test_a_file_of_many_blocks(monkeypatch):
-    from phasedb.validation.bench import synthetic_csv
+    from phasedb.bench import synthetic_csv
     import tempfile
     from pathlib import Path
 

@@ -483,7 +483,7 @@ def test_two_term_numpy_directions_pick_one_lobe_per_sample():
 
 
 def test_bench_peers_section_runs_with_or_without_mitsuba(monkeypatch):
-    from phasedb.validation import bench
+    from phasedb import bench
 
     monkeypatch.setattr(bench, "_mitsuba_llvm", lambda: (None, "Mitsuba 3 is not installed"))
     text, res = bench.run(["peers"], quick=True)

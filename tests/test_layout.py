@@ -29,6 +29,7 @@ LAYERS = {
     "export": 6, "transport": 6, "mitsuba": 6,
     "deconvolve": 6.5,  # inverts the transport: above it, below the validation that uses it
     "validation": 7,
+    "bench": 7.5,  # times every layer side by side; only the CLI imports it
     "cli": 8,
 }
 FOUNDATION = {"errors", "jsonable", "numerics", "geometry", "cluster", "distribution"}
@@ -82,7 +83,7 @@ def test_the_top_level_holds_subpackages_and_a_few_small_shared_modules():
     assert {"measured", "phase", "spectral", "database", "scene", "export", "validation"} <= top
     for m in pkgutil.iter_modules(phasedb.__path__):
         if not m.ispkg:
-            assert m.name in FOUNDATION | {"cli"}, m.name
+            assert m.name in FOUNDATION | {"bench", "cli"}, m.name
 
 
 def test_every_subpackage_says_what_lives_there():

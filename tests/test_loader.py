@@ -132,7 +132,7 @@ def test_wavelengths_outside_the_physical_range_refused(wl):
 
 
 def test_bench_build_section_runs():
-    from phasedb.validation import bench
+    from phasedb import bench
 
     text, res = bench.run(["build"], quick=True)
     rows = res["build"]["profiles"]
@@ -143,7 +143,7 @@ def test_bench_build_section_runs():
 
 def test_synthetic_spectrum_is_a_valid_measurement_file(tmp_path):
     from phasedb.measured.loader import load_csv
-    from phasedb.validation.bench import synthetic_csv
+    from phasedb.bench import synthetic_csv
 
     synthetic_csv(tmp_path / "s.csv", 40)
     profiles = load_csv(tmp_path / "s.csv")

@@ -389,7 +389,7 @@ def test_phantom_renders_and_bench_rows_take_the_guard(monkeypatch, capsys):
     LLVM below 16 means scalar (or no rows), one line, never a kernel compiled."""
     pytest.importorskip("mitsuba")
     from phasedb.mitsuba import variants
-    from phasedb.validation import bench
+    from phasedb import bench
     from phasedb.validation.phantom import render as rmod
 
     monkeypatch.setattr(variants, "llvm_version", lambda: (15, 0, 6))

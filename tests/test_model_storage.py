@@ -24,7 +24,7 @@ from phasedb.measured.sealed import seal
 from phasedb.measured.store import LAYOUT_VERSION, READ_VERSIONS, read_database
 from phasedb.numerics import lookup
 from phasedb.spectral.pca import REPRESENTATIONS, SCORE_INTERPOLATIONS, _float32_up
-from phasedb.validation.bench import synthetic_csv
+from phasedb.bench import synthetic_csv
 
 GOLDEN = Path(__file__).parent / "data" / "golden"
 

@@ -293,7 +293,7 @@ def test_example_scene_cli_summary_matches_file(tmp_path, capsys):
 
 
 def test_bench_section_runs():
-    from phasedb.validation import bench
+    from phasedb import bench
 
     text, res = bench.run(["scene"], quick=True)
     cases = res["scene"]["cases"]

@@ -98,7 +98,7 @@ def test_user_errors_are_one_line_and_exit_2(capsys, tmp_path, monkeypatch, edit
 
 
 def test_bench_section_runs_without_mcml(monkeypatch):
-    from phasedb.validation import bench
+    from phasedb import bench
 
     monkeypatch.delenv("PHASEDB_MCML", raising=False)
     text, res = bench.run(["transport"], quick=True)
@@ -108,7 +108,7 @@ def test_bench_section_runs_without_mcml(monkeypatch):
 
 
 def test_mcml_input_is_in_cm():
-    from phasedb.validation.bench import mcml_input
+    from phasedb.bench import mcml_input
 
     text = mcml_input([(0.2, 1.0, 1.0, 9.0, "hg:0.75", None)], (0.75,), 1000)
     lines = text.splitlines()
@@ -117,7 +117,7 @@ def test_mcml_input_is_in_cm():
     assert (n, mua, mus, g) == (1.0, 10.0, 90.0, 0.75) and d == pytest.approx(0.02)
     assert lines[4:6] == ["0.01 0.01", "40 50 1"]  # MCML's sample grid, as phasedb scores it
     from phasedb.transport.mci import parse_mci
-    from phasedb.validation.bench import _bench_grid
+    from phasedb.bench import _bench_grid
 
     run = parse_mci(text)[0]  # phasedb's reader takes what the benchmark hands MCML
     assert run.grid == _bench_grid() and run.to_sample().layers[0].mu_s_per_mm == pytest.approx(9.0)

@@ -7,12 +7,13 @@ error of the table samplers), ``transport_check`` (the transport against adding-
 van de Hulst), ``mcml_check`` (the transport against MCML 1.2.2's shipped sample output),
 ``families_report`` (the analytic families fitted to every profile), ``multiple_scattering``
 (the deconvolved single-scattering profiles), ``compression`` (dense data stored as models)
-and ``phantom/`` (the phantom sheets: transport tallies, Mitsuba renders, their figures). Around them: ``bench`` (speed, as
-ratios in one process), ``fuzz`` (bit flips of built files, for the tests and
-scripts/fuzz_files.py), ``figures`` and ``markdown`` (plots and tables), and ``report`` (the
-report that puts the experiments together).
+and ``phantom/`` (the phantom sheets: transport tallies, Mitsuba renders, their figures).
+Around them: ``timing`` (the best of interleaved rounds, shared with the benchmarks),
+``fuzz`` (bit flips of built files, for the tests and scripts/fuzz_files.py), ``figures`` and
+``markdown`` (plots and tables), and ``report`` (the report that puts the experiments
+together). The benchmarks behind ``phasedb bench`` have their own home, :mod:`phasedb.bench`.
 
-It is the top library layer: it may import every layer below. The CLI imports it, and the
-package root re-exports ``Goniometer`` and ``noise_floor`` from ``goniometer``; nothing below
-imports it.
+It is the top library layer: it may import every layer below. The benchmarks and the CLI
+import it, and the package root re-exports ``Goniometer`` and ``noise_floor`` from
+``goniometer``; nothing below imports it.
 """

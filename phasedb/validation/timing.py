@@ -1,6 +1,6 @@
 """How phasedb times a call: the best of interleaved rounds, on a machine others share.
 
-The benchmarks (:mod:`phasedb.validation.bench`) and the speed-against-error experiment
+The benchmarks (:mod:`phasedb.bench`) and the speed-against-error experiment
 (:mod:`phasedb.validation.tradeoff`) time their calls with these; speeds are then read as
 ratios of times measured side by side, never as absolute numbers.
 """

@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-from .timing import best_time_s, best_times_s, throughput_per_s
+from .validation.timing import best_time_s, best_times_s, throughput_per_s
 
 __all__ = ["BENCHMARKS", "benchmark", "best_time_s", "best_times_s", "throughput_per_s", "run",
            "machine_load", "verdict"]
@@ -70,7 +70,7 @@ def run(names=None, *, quick: bool = False):
 
     ``results`` also holds ``machine``: the cores and load averages at the start and the end.
     """
-    from ..errors import unknown_name_error
+    from .errors import unknown_name_error
 
     names = list(BENCHMARKS) if not names else list(names)
     for n in names:
@@ -93,8 +93,8 @@ def run(names=None, *, quick: bool = False):
 @benchmark("hg")
 def _bench_hg(quick: bool):
     """HG sampling throughput vs numpy's uniform generator; textbook vs exact accuracy."""
-    from ..phase.hg import HenyeyGreenstein
-    from .hg_accuracy import hg_accuracy, textbook_hg_cos
+    from .phase.hg import HenyeyGreenstein
+    from .validation.hg_accuracy import hg_accuracy, textbook_hg_cos
 
     n = 100_000 if quick else 2_000_000
     repeat = 3 if quick else 7
@@ -156,10 +156,10 @@ def _bench_hg(quick: bool):
 @benchmark("table")
 def _bench_table(quick: bool):
     """Table sampling throughput vs the uniforms alone and vs HG; bytes per table."""
-    from ..database.db import PhaseDB
-    from ..phase.hg import HenyeyGreenstein
-    from ..phase.fit import fit_hg
-    from ..phase.table import DEFAULT_METHOD, TABLE_METHODS, LookupTable, compiled_affine, numpy_only
+    from .database.db import PhaseDB
+    from .phase.hg import HenyeyGreenstein
+    from .phase.fit import fit_hg
+    from .phase.table import DEFAULT_METHOD, TABLE_METHODS, LookupTable, compiled_affine, numpy_only
 
     db = PhaseDB.open()
     prof = db.profile("stratum_corneum", 546)
@@ -223,7 +223,7 @@ def _bench_spectral(quick: bool):
     ``SpectralPCA.predict``, and 10^4 wavelengths in one vectorised ``predict`` call, as
     ratios against linear interpolation of the raw cumulative for the same wavelengths.
     """
-    from ..database.db import PhaseDB
+    from .database.db import PhaseDB
 
     db = PhaseDB.open()
     rows, res = [], {"tissues": {}}
@@ -295,8 +295,8 @@ extrapolate = "clamp"
 @benchmark("scene")
 def _bench_scene(quick: bool):
     """Sampling a table set for photons of mixed materials and wavelengths, vs rng.random."""
-    from ..scene.scene import Scene
-    from ..scene.build import build_tables
+    from .scene.scene import Scene
+    from .scene.build import build_tables
 
     n = 100_000 if quick else 1_000_000
     repeat = 3 if quick else 5
@@ -358,7 +358,7 @@ TRANSPORT_STACKS = (
 def _bench_grid():
     """MCML's grid of its sample input (dz = dr = 0.01 cm, nz 40, nr 50, na 1), in mm: both
     programs score every MCML tally on it (MCML always does)."""
-    from ..transport import Grid
+    from .transport import Grid
 
     return Grid(dz_mm=0.1, nz=40, dr_mm=0.1, nr=50, na=1)
 
@@ -393,7 +393,7 @@ def _bench_transport(quick: bool):
 
     import numba
 
-    from ..transport import Layer, Sample, run
+    from .transport import Layer, Sample, run
 
     mcml = os.environ.get("PHASEDB_MCML")
     cores = int(numba.config.NUMBA_NUM_THREADS)
@@ -455,7 +455,7 @@ def synthetic_csv(path, n_profiles: int, *, tissue: str = "synthetic", n_tissues
     0.001 %: a dense, smooth spectrum, like a Mie-generated one. One tissue is named
     ``tissue``; several are ``tissue`` followed by their number.
     """
-    from ..phase.hg import HenyeyGreenstein
+    from .phase.hg import HenyeyGreenstein
 
     edges = np.arange(2.5, 63.0, 5.0)
     lines = ["# synthetic spectrum for phasedb bench (HG truncated at 62.5 deg)",
@@ -590,9 +590,9 @@ def _bench_storage(quick: bool):
     wavelength. Each dataset is computed by Mie theory once and cached."""
     import tempfile
 
-    from ..database.db import PhaseDB, default_database_path
-    from ..spectral.mie_datasets import mie_dataset
-    from ..validation.compression import FULL_GRID, QUICK_GRID
+    from .database.db import PhaseDB, default_database_path
+    from .spectral.mie_datasets import mie_dataset
+    from .validation.compression import FULL_GRID, QUICK_GRID
 
     grids = {"intralipid": QUICK_GRID if quick else FULL_GRID,
              "beads": {"step_nm": 50.0, "bin_deg": 10.0} if quick else {"step_nm": 2.0, "bin_deg": 1.0}}
@@ -647,7 +647,7 @@ def _mitsuba_llvm():
         import mitsuba as mi
     except ImportError:
         return None, "Mitsuba 3 is not installed (pip install mitsuba)"
-    from ..mitsuba.variants import llvm_ready
+    from .mitsuba.variants import llvm_ready
 
     ok, why = llvm_ready()
     if not ok:  # checked before any kernel: LLVM 14 or 15 would abort the process there
@@ -691,13 +691,13 @@ def _mitsuba_samplers(mi, dr, n: int, table_values):
 @benchmark("peers")
 def _bench_peers(quick: bool):
     """Directions at renderer speed: phasedb's compiled core against Mitsuba 3 (llvm)."""
-    from ..database.db import PhaseDB
-    from ..phase import kernels as K
-    from ..phase.compiled import compiled_core
-    from ..phase.hg import HenyeyGreenstein
-    from ..phase.table import LookupTable
-    from ..scene.build import build_tables
-    from ..scene.scene import Scene
+    from .database.db import PhaseDB
+    from .phase import kernels as K
+    from .phase.compiled import compiled_core
+    from .phase.hg import HenyeyGreenstein
+    from .phase.table import LookupTable
+    from .scene.build import build_tables
+    from .scene.scene import Scene
 
     n = 200_000 if quick else 4_000_000
     repeat = 3 if quick else 5
@@ -943,14 +943,14 @@ def _mitsuba_scalar_rows(mi, phases: dict, n: int, spectral_nm=None):
 @benchmark("mitsuba")
 def _bench_mitsuba(quick: bool):
     """The "phasedb" Mitsuba phase function against tabphase and hg, and a render with it."""
-    from ..database.db import PhaseDB
-    from ..export.formats import export_profile
-    from ..export.mitsuba import write_mitsuba
-    from ..mitsuba.plugin import register
-    from ..mitsuba.variants import import_mitsuba, llvm_ready
-    from ..phase.fit import fit_hg
-    from .phantom import render as rmod
-    from .phantom.spectral import BANDS_NM, skin_tables
+    from .database.db import PhaseDB
+    from .export.formats import export_profile
+    from .export.mitsuba import write_mitsuba
+    from .mitsuba.plugin import register
+    from .mitsuba.variants import import_mitsuba, llvm_ready
+    from .phase.fit import fit_hg
+    from .validation.phantom import render as rmod
+    from .validation.phantom.spectral import BANDS_NM, skin_tables
 
     try:
         mi, dr = import_mitsuba()
@@ -1062,8 +1062,8 @@ def _bench_mitsuba(quick: bool):
 
 def build_mono_tables(db):
     """The render test's table set: epidermis at 436 nm, ``"linear-mu"`` (tabphase's model)."""
-    from ..scene.build import build_tables
-    from ..scene.scene import Scene
+    from .scene.build import build_tables
+    from .scene.scene import Scene
 
     text = ('wavelengths = [436.0]\naccuracy = { cdf_error = 1e-3 }\n'
             '[tables]\nmethod = "linear-mu"\n[[materials]]\nname = "epidermis"\n'
