@@ -25,9 +25,11 @@ from phasedb.scene.scene import Scene
 from phasedb.transport import Sample, run
 import warnings
 
-from phasedb.validation.fuzz import (flip_bits, numeric_data_ranges, read_database_file,
-                                     read_result_file, read_tableset_file, use_database_file,
-                                     use_result_file, use_tableset_file)
+# The fuzzer serves the tests and this script only, so it lives with the tests.
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from support.fuzz import (flip_bits, numeric_data_ranges, read_database_file,  # noqa: E402
+                          read_result_file, read_tableset_file, use_database_file,
+                          use_result_file, use_tableset_file)
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 EXAMPLE = EXAMPLES / "skin_slab.toml"

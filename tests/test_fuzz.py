@@ -8,7 +8,7 @@ from phasedb import PhaseDB
 from phasedb.database.db import shipped_data_files
 from phasedb.scene.build import build_tables
 from phasedb.scene.scene import Scene
-from phasedb.validation.fuzz import flip_bits, read_database_file, read_tableset_file, same_value
+from support.fuzz import flip_bits, read_database_file, read_tableset_file, same_value
 
 SCENE = """
 name = "fuzz"
@@ -52,7 +52,7 @@ def test_damage_that_passes_the_checksum_never_raises_a_bug(files, kind):
     refuses in one line or works; never AttributeError/TypeError/IndexError/KeyError/warning."""
     import warnings
 
-    from phasedb.validation.fuzz import numeric_data_ranges, use_database_file, use_tableset_file
+    from support.fuzz import numeric_data_ranges, use_database_file, use_tableset_file
 
     path = files[0] if kind == "database" else files[1]
     use = use_database_file if kind == "database" else use_tableset_file

@@ -16,7 +16,7 @@ from phasedb.errors import DatabaseError
 from phasedb.measured.sealed import seal
 from phasedb.transport import Layer, Sample, load_result, run
 from phasedb.transport.result import FORMAT_NAME, LAYOUT_VERSION
-from phasedb.validation.fuzz import (flip_bits, numeric_data_ranges, read_result_file,
+from support.fuzz import (flip_bits, numeric_data_ranges, read_result_file,
                                      use_result_file)
 
 

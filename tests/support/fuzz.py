@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import PhaseDBError
-from ..measured.sealed import USERBLOCK_BYTES, seal
-from ..measured.store import read_database
-from ..numerics import as_rng
-from ..scene.tableset import load_tables
-from ..transport.result import load_result
+from phasedb.errors import PhaseDBError
+from phasedb.measured.sealed import USERBLOCK_BYTES, seal
+from phasedb.measured.store import read_database
+from phasedb.numerics import as_rng
+from phasedb.scene.tableset import load_tables
+from phasedb.transport.result import load_result
 
 __all__ = ["FlipCounts", "flip_bits", "same_value", "read_database_file", "read_tableset_file",
            "use_database_file", "use_tableset_file", "read_result_file", "use_result_file",
@@ -82,7 +82,7 @@ def read_tableset_file(path):
 def use_database_file(path):
     """Read a database and use it as a caller would: info, every measured profile, a profile
     between measurements, its error estimate and HG fit input. Returns what it read."""
-    from ..database.db import PhaseDB
+    from phasedb.database.db import PhaseDB
 
     db = PhaseDB.open(path)
     db.info()
