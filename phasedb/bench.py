@@ -126,16 +126,10 @@ def _bench_hg(quick: bool):
     for k, v in speed.items():
         lines.append(f"  {k:32} {v['time_ratio']:10.2f} {v['samples_per_s'] / 1e6:11.1f}")
     results = {"n": n, "g": g, "speed": speed}
-    try:
-        import mpmath  # noqa: F401
-    except ImportError:
-        lines.append("accuracy: skipped (mpmath is not installed)")
-        results["accuracy"] = None
-        return "\n".join(lines), results
     acc = hg_accuracy(30 if quick else 600)
     lines += [
         "",
-        f"accuracy vs a 50-digit mpmath reference, largest error over {acc[0]['n_q']} q in "
+        f"accuracy vs a 50-digit reference, largest error over {acc[0]['n_q']} q in "
         "[0, 1] (both ends on log scales)",
         "  theta in ulps of theta (textbook: arccos of its cosine, NaN excluded and counted);",
         "  cos in ulps of max(|cos|, 1/2) (a cosine near 0 is only conditioned absolutely)",

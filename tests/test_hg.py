@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from scipy.integrate import quad
 
 from phasedb import ParameterError
-from phasedb.validation.hg_reference import cdf_ref, cos_ref, ppf_ref
+from support.hg_reference import cdf_ref, cos_ref, ppf_ref
 from phasedb.phase.hg import HenyeyGreenstein, TwoTermHG
 
 # The hard cases of HG's formulas: both deltas, 0, |g| down to 1e-300 (and subnormal), and
@@ -330,3 +330,15 @@ def test_two_term_newton_keeps_the_bisection_guarantee(g1, g2, u):
     boundary = ((cdf_at(a) >= q) | (a == hi)) & ((a - 1 <= lo) | (cdf_at(a - 1) < q))
     assert np.all(boundary | (hi == lo))
     assert np.max(np.abs(a - b)) <= 256
+
+
+@pytest.mark.parametrize("g", [0.99, 0.999, 0.9999, 1e-6, 0.0, -0.5, -0.9999, 1.0, -1.0])
+def test_the_reports_exact_reference_agrees_with_mpmath(g):
+    """The HG accuracy study's reference (exact fractions and decimals, no mpmath) gives the
+    same doubles as the 50-digit mpmath references, on the study's own grid of q."""
+    from phasedb.validation.hg_accuracy import hg_accuracy_grid
+    from phasedb.validation.hg_exact import hg_cos_exact, hg_theta_exact
+
+    for q in hg_accuracy_grid(45):
+        assert hg_theta_exact(q, g) == ppf_ref(q, g), (q, g)
+        assert hg_cos_exact(q, g) == cos_ref(q, g), (q, g)

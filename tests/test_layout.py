@@ -165,3 +165,17 @@ def test_numba_is_required_and_described_as_required():
     assert not any(d.startswith("numba") for e in proj["optional-dependencies"].values() for d in e)
     assert "A required dependency" in text
     assert "falls back to numpy" not in text
+
+
+def test_the_installed_package_imports_no_test_only_library():
+    """mpmath and hypothesis serve the tests (tests/support/); no module of the package imports
+    them, not even inside a function."""
+    for name, path in MODULES + [("phasedb", ROOT / "__init__.py")]:
+        tree = ast.parse(path.read_text(), filename=str(path))
+        for node in ast.walk(tree):
+            mods = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                    else [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level
+                    else [])
+            for mod in mods:
+                assert mod.split(".")[0] not in ("mpmath", "hypothesis"), (
+                    f"{path}:{node.lineno} imports {mod}")

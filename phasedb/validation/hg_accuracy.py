@@ -3,7 +3,9 @@
 The report's "HG baseline" section and ``phasedb bench --only hg`` both show this study: the
 largest error, in units of the last place, of the sampled angle and cosine over probabilities
 that cover both ends of [0, 1] on log scales, for phasedb's cancellation-free HG inversion and
-for the textbook one (Witt 1977; Prahl 1988) that renderers use. Needs mpmath.
+for the textbook one (Witt 1977; Prahl 1988) that renderers use. The reference is
+:mod:`phasedb.validation.hg_exact` (exact fractions and 70-digit decimals, the standard
+library only).
 """
 
 from __future__ import annotations
@@ -51,7 +53,8 @@ def hg_accuracy_grid(n: int) -> np.ndarray:
 
 
 def hg_accuracy(n: int) -> list[dict]:
-    """Largest errors of phasedb's HG sampler and of the textbook formula, against mpmath.
+    """Largest errors of phasedb's HG sampler and of the textbook formula, against the
+    50-digit reference (:mod:`phasedb.validation.hg_exact`).
 
     Parameters
     ----------
@@ -64,15 +67,15 @@ def hg_accuracy(n: int) -> list[dict]:
         One row per g of :data:`HG_ACCURACY_G`: theta and cosine errors in ulps for both
         formulas, and how often the textbook formula gives NaN or a cosine outside [-1, 1].
     """
-    from .hg_reference import cos_ref, ppf_ref
     from ..phase.hg import HenyeyGreenstein
+    from .hg_exact import hg_cos_exact, hg_theta_exact
 
     q = hg_accuracy_grid(n)
     rows = []
     for g in HG_ACCURACY_G:
         hg = HenyeyGreenstein(g)
-        th_ref = np.array([ppf_ref(x, g) for x in q])
-        mu_ref = np.array([cos_ref(x, g) for x in q])
+        th_ref = np.array([hg_theta_exact(x, g) for x in q])
+        mu_ref = np.array([hg_cos_exact(x, g) for x in q])
         with np.errstate(all="ignore"):
             mu_tb = textbook_hg_cos(g, 1.0 - q)
             th_tb = np.arccos(mu_tb)  # NaN where the textbook cosine leaves [-1, 1]

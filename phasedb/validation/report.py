@@ -271,14 +271,6 @@ def _section_fits(ctx: ReportContext) -> str:
 
 
 def _section_hg_accuracy(ctx: ReportContext) -> str:
-    try:
-        import mpmath  # noqa: F401
-    except ImportError:
-        ctx.results["hg_accuracy"] = None
-        return (
-            "## The HG baseline: exact sampling\n\n"
-            "Skipped: the 50-digit reference needs mpmath (pip install 'phasedb[test]').\n"
-        )
     from .hg_accuracy import hg_accuracy
 
     rows = hg_accuracy(60 if ctx.quick else 600)
@@ -308,7 +300,7 @@ def _section_hg_accuracy(ctx: ReportContext) -> str:
         "## The HG baseline: exact sampling\n\n"
         "The comparison is only fair if HG itself is sampled exactly. Largest error of the "
         f"sampled angle and cosine over {rows[0]['n_q']} probabilities q in [0, 1] (both ends on "
-        "log scales) against a 50-digit mpmath reference, for the textbook inversion formula "
+        "log scales) against a 50-digit reference (exact fractions and decimals), for the textbook inversion formula "
         "(Witt 1977; Prahl 1988) and for phasedb's cancellation-free form (docs/method.md "
         "section 3). Theta errors are in ulps of theta (an error of about 9e15 ulps means the "
         "textbook returns 0 for a small non-zero angle; inf, a non-zero angle where the answer "
