@@ -2,7 +2,7 @@
 
     PYTHONPATH=. python scripts/validate_mcml.py [--photons 1000000] [--seed 1] [--json]
 
-The recorded MCML numbers and their source: phasedb/validation/mcml_check.py. z is
+The recorded MCML numbers and their source: tests/support/mcml_check.py. z is
 (phasedb - MCML) / combined standard error (phasedb's batches, MCML's 1e6 photons, rounding).
 """
 
@@ -11,9 +11,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from phasedb.jsonable import to_jsonable
-from phasedb.validation.mcml_check import compare_with_mcml_sample
+
+# The recorded MCML numbers serve the tests and this script only, so they live with the tests.
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from support.mcml_check import compare_with_mcml_sample  # noqa: E402
 
 
 def main(argv=None):

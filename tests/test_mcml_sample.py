@@ -1,6 +1,6 @@
 """phasedb against MCML 1.2.2's shipped sample output (sample/sample.mco), array by array.
 
-The recorded numbers and their source: :mod:`phasedb.validation.mcml_check`. Differences are
+The recorded numbers and their source: tests/support/mcml_check.py. Differences are
 in units of the combined standard error (phasedb's from 100 batches, MCML's the same spread
 at its 10^6 photons, the printed rounding in quadrature). At 10^6 photons the comparison
 resolves the bias of MCML's ran3 generator in the top layer's A_z (docs/method.md, 10.4);
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from phasedb.transport.mci import parse_mci
-from phasedb.validation.mcml_check import (
+from support.mcml_check import (
     MCML_SAMPLE_MCO,
     SAMPLE_MCI,
     compare_with_mcml_sample,

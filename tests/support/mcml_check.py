@@ -142,8 +142,8 @@ def compare_with_mcml_sample(photons: int, seed: int = 1, threads=None,
     """
     from scipy.stats import chi2 as chi2_dist
 
-    from ..transport import run
-    from ..transport.mci import parse_mci
+    from phasedb.transport import run
+    from phasedb.transport.mci import parse_mci
 
     mci = parse_mci(SAMPLE_MCI, "SAMPLE_MCI")[0]
     res = run(mci.to_sample(), photons=photons, seed=seed, threads=threads,
