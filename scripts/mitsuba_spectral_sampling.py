@@ -5,7 +5,7 @@
 Builds examples/skin_slab.toml's table set, registers the "phasedb" phase function in
 llvm_ad_spectral (scalar_spectral without LLVM >= 16: slow, use a small --samples) and
 prints, per material and set of four path wavelengths, the variance of each channel's weight
-and of weight * cos(theta) for both strategies (phasedb.mitsuba.measure). docs/method.md
+and of weight * cos(theta) for both strategies (scripts/mitsuba_channel_variances.py). docs/method.md
 quotes its output.
 """
 
@@ -16,9 +16,11 @@ import tempfile
 from pathlib import Path
 
 from phasedb.mitsuba import choose_variant, register
-from phasedb.mitsuba.measure import channel_variances
 from phasedb.scene.build import build_tables
 from phasedb.scene.scene import Scene
+
+# beside this script (its folder is on the path when it runs)
+from mitsuba_channel_variances import channel_variances
 
 ROOT = Path(__file__).resolve().parent.parent
 SETS = ([380.0, 430.0, 480.0, 530.0], [400.0, 410.0, 420.0, 430.0])

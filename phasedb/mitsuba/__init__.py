@@ -6,8 +6,9 @@ say in one line to install the ``[mitsuba]`` extra when it is missing.
 - :func:`register` (:mod:`.plugin`): registers the phase function ``"phasedb"``;
 - :mod:`.tables`: one material of a table set as the plugin's float32 arrays (numpy);
 - :mod:`.variants`: importing Mitsuba and the LLVM guard (:func:`choose_variant`);
-- :mod:`.checks`: Mitsuba's chi-square test of the plugin, its samples for other checks;
-- :mod:`.measure`: the noise per channel of MIS against hero-only sampling.
+- :mod:`.checks`: Mitsuba's chi-square test of the plugin, its samples for other checks
+  (scripts/mitsuba_channel_variances.py measures the noise per channel of MIS against
+  hero-only sampling with them).
 """
 
 from .plugin import PLUGIN_NAME, register

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .checks import sample_angles
+from phasedb.mitsuba.checks import sample_angles
 
 __all__ = ["channel_variances"]
 
