@@ -5,7 +5,7 @@ The public API is re-exported here; see README.md.
 
 __version__ = "0.1.0"  # before the submodules, which record it
 
-from .errors import (
+from .foundation.errors import (
     DatabaseError,
     DataFileError,
     ParameterError,
@@ -20,7 +20,7 @@ from .database.db import PhaseDB
 # --- exports: hg ---
 from .phase.hg import HenyeyGreenstein, TwoTermHG
 from .phase.fit import FIT_METRICS, FitResult, fit_hg
-from .geometry import orthonormal_basis, scatter_directions, scatter_directions_one_minus_cos
+from .foundation.geometry import orthonormal_basis, scatter_directions, scatter_directions_one_minus_cos
 
 # --- exports: table ---
 from .phase.table import DEFAULT_METHOD, TABLE_METHODS, LookupTable

@@ -70,7 +70,7 @@ def run(names=None, *, quick: bool = False):
 
     ``results`` also holds ``machine``: the cores and load averages at the start and the end.
     """
-    from .errors import unknown_name_error
+    from .foundation.errors import unknown_name_error
 
     names = list(BENCHMARKS) if not names else list(names)
     for n in names:

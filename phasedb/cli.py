@@ -3,7 +3,7 @@
 Each subcommand is one function ``_add_NAME(subparsers)`` that declares its arguments and
 sets ``func``, a callable ``func(args) -> (human_text, json_object)``. :func:`main` prints
 the text, or with ``--json`` the object as one JSON document on stdout. A
-:class:`~phasedb.errors.PhaseDBError` (a user error) prints one line on stderr and exits
+:class:`~phasedb.foundation.errors.PhaseDBError` (a user error) prints one line on stderr and exits
 with status 2; nothing else is caught, so a bug still shows its traceback.
 """
 
@@ -16,8 +16,8 @@ import sys
 import numpy as np
 
 from . import __version__
-from .errors import PhaseDBError
-from .jsonable import to_jsonable
+from .foundation.errors import PhaseDBError
+from .foundation.jsonable import to_jsonable
 
 __all__ = ["main"]
 
@@ -36,10 +36,10 @@ def _common(parser: argparse.ArgumentParser, *, db: bool = True) -> None:
 
 def _float_arg(name):
     """An argparse type for a finite float whose error names the argument (plain ASCII
-    decimals only: :func:`phasedb.numerics.parse_number`, the reader of measurement files)."""
+    decimals only: :func:`phasedb.foundation.numerics.parse_number`, the reader of measurement files)."""
 
     def parse(text):
-        from .numerics import parse_number
+        from .foundation.numerics import parse_number
 
         v = parse_number(text)
         if v is None or not np.isfinite(v):
@@ -78,7 +78,7 @@ def _refuse_out_over_inputs(out, *inputs) -> None:
     (the database, a scene or sample file): the write would replace what the command reads."""
     import os
 
-    from .errors import OutputError
+    from .foundation.errors import OutputError
 
     if out is None or not str(out):
         return
@@ -121,8 +121,8 @@ def command(fn):
 
 # --- commands: database (build, info, query) ---
 def _parse_exclusion(text: str):
-    from .errors import ParameterError
-    from .numerics import parse_number
+    from .foundation.errors import ParameterError
+    from .foundation.numerics import parse_number
 
     tissue, sep, nm = text.rpartition(":")
     try:
@@ -180,8 +180,8 @@ def _add_build(sub):
 
     def run(args):
         from .database.db import PhaseDB, default_database_path, shipped_data_files
-        from .errors import DataFileError
-        from .cluster import dask_client
+        from .foundation.errors import DataFileError
+        from .foundation.cluster import dask_client
 
         files = ([] if args.no_shipped else shipped_data_files()) + list(args.data)
         dense = list(args.hdf5)
@@ -363,7 +363,7 @@ def _add_fit(sub):
     )
 
     def run(args):
-        from .errors import ParameterError, unknown_name_error
+        from .foundation.errors import ParameterError, unknown_name_error
         from .phase.fit import FIT_METRICS, fit_hg
 
         if args.metric is not None and args.metric not in FIT_METRICS:
@@ -412,7 +412,7 @@ def _family_line(name, r) -> str:
 
 def _fit_families(args, db):
     """``phasedb fit TISSUE WL --family NAME|all``: every requested family fitted."""
-    from .errors import ParameterError
+    from .foundation.errors import ParameterError
     from .phase.families import FAMILIES, family
     from .phase.fit import fit_distribution, fit_family
     from .phase.moments import profile_moments
@@ -497,7 +497,7 @@ def _add_goniometer(sub):
                    help="write cumulative, BTDF and polar BTDF figures (PNG) into DIR")
 
     def run(args):
-        from .errors import ParameterError
+        from .foundation.errors import ParameterError
         from .validation.experiments import DEFAULT_SEED, default_samplers, run_samplers
 
         for g in args.g or ():
@@ -568,7 +568,7 @@ def _goniometer_figures(prof, samplers, res, folder) -> list:
 
     import matplotlib.pyplot as plt
 
-    from .errors import ParameterError
+    from .foundation.errors import ParameterError
     from .validation import figures as plotting
 
     out = Path(folder)
@@ -797,11 +797,11 @@ def _add_export(sub):
 
 def _count_arg(name, minimum: int = 0):
     """An argparse type for a count written as an integer (``1000``) or a power (``1e3``),
-    at least ``minimum``: every count flag reads through :func:`phasedb.numerics.parse_count`
+    at least ``minimum``: every count flag reads through :func:`phasedb.foundation.numerics.parse_count`
     (plain ASCII decimals, as in measurement files: no ``1_000``, no other scripts' digits)."""
 
     def parse(text):
-        from .numerics import parse_count
+        from .foundation.numerics import parse_count
 
         v = parse_count(text)
         if v is None or v < minimum:
@@ -818,8 +818,8 @@ def _samples_arg(name):
     """An argparse type for a sample count: an integer (``100000``, ``1e5``) >= MIN_SAMPLES."""
 
     def parse(text):
-        from .errors import ParameterError
-        from .numerics import parse_count
+        from .foundation.errors import ParameterError
+        from .foundation.numerics import parse_count
         from .validation.experiments import check_samples
 
         v = parse_count(text)
@@ -867,7 +867,7 @@ def _add_transport(sub):
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     def run(args):
-        from .cluster import dask_client
+        from .foundation.cluster import dask_client
         from .transport import Sample
         from .transport import run as trace
 
@@ -899,8 +899,8 @@ def _transport_mci(args):
     """``phasedb transport FILE.mci``: every run traced, each written as MCML's .mco."""
     from pathlib import Path
 
-    from .cluster import dask_client
-    from .errors import DataFileError, PhaseDBError
+    from .foundation.cluster import dask_client
+    from .foundation.errors import DataFileError, PhaseDBError
     from .transport import run as trace
     from .transport.mci import read_mci
     from .transport.mco import write_mco
@@ -990,7 +990,7 @@ def _transport_figures(res, folder) -> list:
 
     import matplotlib.pyplot as plt
 
-    from .errors import ParameterError
+    from .foundation.errors import ParameterError
     from .validation.figures import plot_exit_angles
 
     out = Path(folder)
@@ -1058,7 +1058,7 @@ def _add_deconvolve(sub):
         from .measured.loader import TISSUE_NAME_PATTERN
 
         if args.name is not None and not TISSUE_NAME_PATTERN.match(args.name):
-            from .errors import ParameterError
+            from .foundation.errors import ParameterError
 
             raise ParameterError(
                 f"--name {args.name!r} is not a plain tissue name; use letters, digits, '_' or "

@@ -21,7 +21,7 @@ import time
 
 from phasedb.deconvolve.truths import (TRUTHS, VALIDATION_TAUS, markdown_rows, summary,
                                        validation_rows)
-from phasedb.jsonable import to_jsonable
+from phasedb.foundation.jsonable import to_jsonable
 from phasedb.validation.markdown import md_table
 
 

@@ -13,7 +13,7 @@ import json
 import sys
 from pathlib import Path
 
-from phasedb.jsonable import to_jsonable
+from phasedb.foundation.jsonable import to_jsonable
 
 # The recorded MCML numbers serve the tests and this script only, so they live with the tests.
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))

@@ -15,7 +15,7 @@ import json
 import sys
 
 from phasedb import PhaseDB
-from phasedb.jsonable import to_jsonable
+from phasedb.foundation.jsonable import to_jsonable
 from phasedb.validation.transport_check import transport_validation
 
 def main(argv=None):

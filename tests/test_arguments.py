@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from phasedb import HenyeyGreenstein, LookupTable, TwoTermHG
-from phasedb.errors import ParameterError, ParameterTypeError, WavelengthError
-from phasedb.numerics import MAX_CALL_BYTES, check_size
+from phasedb.foundation.errors import ParameterError, ParameterTypeError, WavelengthError
+from phasedb.foundation.numerics import MAX_CALL_BYTES, check_size
 from phasedb.scene.build import build_tables
 from phasedb.scene.scene import Scene
 
@@ -134,7 +134,7 @@ def _api_refusals(db, tmp_path):
     """The inventory of bad API calls that were accepted or raised from deep inside: each
     (call, exception class, fragment naming the parameter)."""
     from phasedb import PhaseDB, Profile, fit_hg, load_tables
-    from phasedb.geometry import scatter_directions, scatter_directions_one_minus_cos
+    from phasedb.foundation.geometry import scatter_directions, scatter_directions_one_minus_cos
     from phasedb.transport import load_result
     from phasedb.validation.goniometer import noise_floor
 

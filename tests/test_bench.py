@@ -11,7 +11,7 @@ import math
 
 import pytest
 
-from phasedb.errors import ParameterError
+from phasedb.foundation.errors import ParameterError
 from phasedb import bench
 
 

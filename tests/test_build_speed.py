@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from phasedb.errors import DataFileError, ParameterError
+from phasedb.foundation.errors import DataFileError, ParameterError
 from phasedb.measured import loader
 from phasedb.measured.loader import parse_csv
 from phasedb.measured.profile import Profile

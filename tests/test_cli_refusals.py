@@ -75,7 +75,7 @@ class _NotDask:
     struct.pack("<Q", 10**8),  # a plausible frame length, then silence: dask waited for ever
 ])
 def test_a_scheduler_address_of_another_service_is_one_line(tmp_path, capsys, monkeypatch, greeting):
-    monkeypatch.setattr("phasedb.cluster.CONNECT_TIMEOUT_S", 1)
+    monkeypatch.setattr("phasedb.foundation.cluster.CONNECT_TIMEOUT_S", 1)
     sample = tmp_path / "s.toml"
     sample.write_text(SLAB)
     server = _NotDask(greeting)
@@ -117,7 +117,7 @@ def test_every_count_flag_takes_powers_of_ten(tmp_path, capsys, argv):
 @pytest.mark.parametrize("phase", ["hg:0.9_5", "hg:٠.٩", "hg:０.９", "two-term-hg:0.9,-0.3,0.9_5",
                                    "hg: 0.9e"])
 def test_phase_strings_read_plain_ascii_decimals_only(phase):
-    from phasedb.errors import ParameterError
+    from phasedb.foundation.errors import ParameterError
     from phasedb.transport.sample import parse_phase
 
     with pytest.raises(ParameterError, match="is not a number"):

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from phasedb import PhaseDB
 from phasedb.cli import main
-from phasedb.errors import DataFileError, DatabaseError, ParameterError
+from phasedb.foundation.errors import DataFileError, DatabaseError, ParameterError
 from phasedb.measured.dense import chunk_bounds, dense_file_hash, open_dense
 from phasedb.measured.sealed import seal
 from phasedb.measured.store import LAYOUT_VERSION
@@ -137,7 +137,7 @@ def test_out_of_core_build_matches_in_memory_within_tolerance(dense_file, raw, t
 
 
 def test_dask_fit_on_a_two_worker_local_cluster_matches_in_memory(dense_file, raw, tmp_path):
-    from phasedb.cluster import dask_client
+    from phasedb.foundation.cluster import dask_client
 
     w, _, cum = raw
     mem = SpectralPCA(tol_pct=TOL, cross_validate=False).fit(w, cum)
@@ -346,7 +346,7 @@ def test_dense_csv_with_many_angle_columns_compresses(tmp_path, raw):
 
 
 def test_unreachable_scheduler_is_one_line(monkeypatch):
-    import phasedb.cluster as dist
+    import phasedb.foundation.cluster as dist
 
     monkeypatch.setattr(dist, "CONNECT_TIMEOUT_S", 1)
     with pytest.raises(ParameterError, match="cannot reach a dask scheduler"):

@@ -8,7 +8,7 @@ import pytest
 
 from phasedb import PhaseDB
 from phasedb.database.db import default_database_path, shipped_data_files
-from phasedb.errors import DataFileError, UnknownTissueError, WavelengthError
+from phasedb.foundation.errors import DataFileError, UnknownTissueError, WavelengthError
 
 
 def test_default_database_lists_the_measurements(db):

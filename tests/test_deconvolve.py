@@ -17,7 +17,7 @@ from phasedb.deconvolve.invert import (default_tissue_name, mean_cosine_measured
                                        measurement_se_from_resolution)
 from phasedb.deconvolve.truths import (MEASUREMENT_EDGES_DEG, TRUTHS, simulate_measurement,
                                        truth_fractions)
-from phasedb.errors import InfeasibleMeasurementError, ParameterError
+from phasedb.foundation.errors import InfeasibleMeasurementError, ParameterError
 from phasedb.measured.loader import load_csv
 from phasedb.phase.hg import HenyeyGreenstein
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from phasedb import ParameterError
-from phasedb.geometry import (
+from phasedb.foundation.geometry import (
     orthonormal_basis,
     scatter_directions,
     scatter_directions_one_minus_cos,

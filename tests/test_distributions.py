@@ -20,7 +20,7 @@ from phasedb import HenyeyGreenstein, LookupTable, TwoTermHG
 from phasedb.phase.fournier_forand import FournierForand
 from phasedb.phase.gegenbauer import Gegenbauer
 from phasedb.phase.hg_mixtures import IsotropicHG, ModifiedHG
-from phasedb.errors import ParameterError
+from phasedb.foundation.errors import ParameterError
 from phasedb.export.formats import export_profile, read_export
 
 

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from phasedb.cli import main
-from phasedb.errors import ParameterError
+from phasedb.foundation.errors import ParameterError
 from phasedb.export.formats import (
     EXPORT_FORMATS,
     MCXInverseCDF,

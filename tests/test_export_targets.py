@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from phasedb.cli import main
-from phasedb.errors import ParameterError
+from phasedb.foundation.errors import ParameterError
 from phasedb.export.formats import export_profile, read_export, smallest_passing_size
 from phasedb.export.mcx import MCXInverseCDF, mcx_input, pmcx_snippet
 from phasedb.export.mitsuba import (MITSUBA_CDF_TOLERANCE, MITSUBA_MEASURED_TOLERANCE, MitsubaTabphase,

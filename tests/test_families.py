@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from scipy import integrate, stats
 
-from phasedb.errors import ParameterError
+from phasedb.foundation.errors import ParameterError
 from phasedb.phase import kernels as K
 from phasedb.phase.compiled import COMPILED_MIN_SAMPLES
 from phasedb.phase.families import FAMILIES, family, phase_syntax

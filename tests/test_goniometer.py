@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from phasedb.errors import ParameterError
+from phasedb.foundation.errors import ParameterError
 from phasedb.validation.goniometer import (
     MEASUREMENT_EDGES_DEG,
     Goniometer,

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from phasedb.cli import main
-from phasedb.errors import DataFileError
+from phasedb.foundation.errors import DataFileError
 from phasedb.measured.inputs import LIMIT_VARIABLE, read_input
 from phasedb.measured.loader import load_csv
 

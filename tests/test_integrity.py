@@ -8,7 +8,7 @@ import pytest
 
 from phasedb import PhaseDB, load_tables
 from phasedb.database.db import default_database_path, shipped_data_files
-from phasedb.errors import DatabaseError
+from phasedb.foundation.errors import DatabaseError
 from phasedb.measured.sealed import seal
 from phasedb.measured.store import LAYOUT_VERSION
 from phasedb.scene.build import build_tables

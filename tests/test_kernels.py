@@ -16,7 +16,7 @@ from numba import njit
 from phasedb import ParameterError
 from phasedb.measured.profile import Profile
 from phasedb.phase import kernels as K
-from phasedb.geometry import scatter_directions_one_minus_cos
+from phasedb.foundation.geometry import scatter_directions_one_minus_cos
 from phasedb.phase.hg import HenyeyGreenstein, TwoTermHG
 from phasedb.phase.packing import MAX_SPLIT_CELLS, split_cells
 from phasedb.phase.table import TABLE_METHODS, LookupTable
@@ -276,7 +276,7 @@ DIRECTION_ATOL = 4 * EPS
 @pytest.mark.parametrize("name", ["hg", "hg-needle", "two-term", "linear", "pchip", "guide",
                                   "published", "linear-mu", "isotropic"])
 def test_compiled_directions_match_numpy_reference(name):
-    from phasedb.geometry import assemble_directions
+    from phasedb.foundation.geometry import assemble_directions
 
     p = PACKS[name]
     rng = np.random.default_rng(12)

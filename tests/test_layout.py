@@ -20,7 +20,7 @@ ROOT = Path(phasedb.__file__).resolve().parent
 
 #: Layer of each top-level part of the package (lower numbers lie below).
 LAYERS = {
-    "errors": 0, "jsonable": 0, "numerics": 0, "geometry": 0, "cluster": 0, "distribution": 0,
+    "foundation": 0,
     "measured": 1,
     "phase": 2,
     "spectral": 3,
@@ -32,7 +32,7 @@ LAYERS = {
     "bench": 7.5,  # times every layer side by side; only the CLI imports it
     "cli": 8,
 }
-FOUNDATION = {"errors", "jsonable", "numerics", "geometry", "cluster", "distribution"}
+FOUNDATION = {"foundation"}
 
 
 def _modules():
@@ -77,13 +77,13 @@ def _part(mod: str) -> str:
 MODULES = _modules()
 
 
-def test_the_top_level_holds_subpackages_and_a_few_small_shared_modules():
+def test_the_top_level_holds_subpackages_the_benchmarks_and_the_cli():
     top = {m.name for m in pkgutil.iter_modules(phasedb.__path__)}
     assert top <= set(LAYERS), f"top-level parts without a layer: {sorted(top - set(LAYERS))}"
     assert {"measured", "phase", "spectral", "database", "scene", "export", "validation"} <= top
     for m in pkgutil.iter_modules(phasedb.__path__):
         if not m.ispkg:
-            assert m.name in FOUNDATION | {"bench", "cli"}, m.name
+            assert m.name in {"bench", "cli"}, m.name
 
 
 def test_every_subpackage_says_what_lives_there():

@@ -7,7 +7,7 @@ import re
 import pytest
 
 from phasedb.cli import main
-from phasedb.errors import ParameterError
+from phasedb.foundation.errors import ParameterError
 from phasedb.scene.build import build_tables
 from phasedb.scene.scene import Scene
 from phasedb.validation.experiments import MIN_SAMPLES, check_samples

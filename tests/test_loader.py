@@ -7,7 +7,7 @@ from decimal import Decimal
 import numpy as np
 import pytest
 
-from phasedb.errors import DataFileError
+from phasedb.foundation.errors import DataFileError
 from phasedb.measured.loader import load_csv, parse_csv
 
 HEADER = "tissue,wavelength_nm,2.5,7.5,12.5"

@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from phasedb.cli import main
-from phasedb.errors import DataFileError
+from phasedb.foundation.errors import DataFileError
 from phasedb.transport import run
 from phasedb.transport.mci import parse_mci, read_mci
 from phasedb.transport.mco import mco_text, parse_mco, read_mco, write_mco

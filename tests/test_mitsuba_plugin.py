@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from phasedb.errors import MissingDependencyError, ParameterError, WavelengthError
+from phasedb.foundation.errors import MissingDependencyError, ParameterError, WavelengthError
 from phasedb.mitsuba.tables import blended_table, bracket_wavelength, plugin_tables
 from phasedb.scene.build import build_tables
 from phasedb.scene.scene import Scene

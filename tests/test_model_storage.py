@@ -19,10 +19,10 @@ from hypothesis import strategies as st
 
 from phasedb import PhaseDB
 from phasedb.cli import main
-from phasedb.errors import DatabaseError
+from phasedb.foundation.errors import DatabaseError
 from phasedb.measured.sealed import seal
 from phasedb.measured.store import LAYOUT_VERSION, READ_VERSIONS, read_database
-from phasedb.numerics import lookup
+from phasedb.foundation.numerics import lookup
 from phasedb.spectral.pca import REPRESENTATIONS, SCORE_INTERPOLATIONS, _float32_up
 from phasedb.bench import synthetic_csv
 

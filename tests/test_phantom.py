@@ -18,8 +18,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from phasedb.cli import main
-from phasedb.errors import ParameterError
-from phasedb.jsonable import to_jsonable
+from phasedb.foundation.errors import ParameterError
+from phasedb.foundation.jsonable import to_jsonable
 from phasedb.export.formats import export_profile
 from phasedb.validation.phantom import render as rmod
 from phasedb.validation.phantom.figures import block_mean, display, exposure, plot_renders

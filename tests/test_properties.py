@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from phasedb.errors import ParameterError
+from phasedb.foundation.errors import ParameterError
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st

@@ -8,7 +8,7 @@ import re
 import pytest
 
 from phasedb.cli import main
-from phasedb.errors import ParameterError
+from phasedb.foundation.errors import ParameterError
 from phasedb.validation.report import SECTIONS, fmt, write_report
 
 HEADINGS = [
@@ -120,7 +120,7 @@ def test_loo_table_matches_results(report):
 
 
 def test_same_seed_same_numbers(tmp_path, report):
-    from phasedb.jsonable import to_jsonable
+    from phasedb.foundation.jsonable import to_jsonable
 
     _, _, res = report
     # The deterministic sections only: the others hold speeds, which no seed repeats.

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from phasedb.cli import main
-from phasedb.errors import PhaseDBError, UnknownTissueError, WavelengthError
+from phasedb.foundation.errors import PhaseDBError, UnknownTissueError, WavelengthError
 from phasedb.scene.scene import Scene, SceneError
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "skin_slab.toml"

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from phasedb.errors import ParameterError, PhaseDBError, WavelengthError
+from phasedb.foundation.errors import ParameterError, PhaseDBError, WavelengthError
 from phasedb.spectral.crossval import LOO_METHODS, leave_one_out
 from phasedb.spectral.cumulative import valid_cumulative
 from phasedb.spectral.pca import REPRESENTATIONS, SCORE_INTERPOLATIONS, SpectralPCA

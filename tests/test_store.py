@@ -8,7 +8,7 @@ import pytest
 
 from phasedb import PhaseDB
 from phasedb.database.db import shipped_data_files
-from phasedb.errors import DatabaseError, DataFileError
+from phasedb.foundation.errors import DatabaseError, DataFileError
 from phasedb.measured.sealed import seal
 from phasedb.measured.store import LAYOUT_VERSION, read_database, read_state, write_state
 

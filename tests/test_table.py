@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from phasedb.errors import ParameterError, PhaseDBError
+from phasedb.foundation.errors import ParameterError, PhaseDBError
 from phasedb.validation.goniometer import MEASUREMENT_EDGES_DEG
 from phasedb.measured.profile import Profile
 from phasedb.phase.table import TABLE_METHODS, LookupTable, PchipCumulative
@@ -493,7 +493,7 @@ def test_pdf_at_the_forward_direction(sc436):
 def test_table_kinds_are_one_vocabulary():
     """Every method's kind names a TABLE_KINDS entry, whose code is the packed kind; an
     unknown kind is refused with the valid names."""
-    from phasedb.errors import ParameterError
+    from phasedb.foundation.errors import ParameterError
     from phasedb.phase.packing import TABLE_KINDS, pack_table
 
     assert {m.kind for m in TABLE_METHODS.values()} == set(TABLE_KINDS)

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from phasedb import load_tables
 from phasedb.cli import main
-from phasedb.errors import DatabaseError, ParameterError, WavelengthError
+from phasedb.foundation.errors import DatabaseError, ParameterError, WavelengthError
 from phasedb.measured.sealed import seal
 from phasedb.scene.scene import Scene
 from phasedb.phase.table import LookupTable
@@ -306,7 +306,7 @@ def test_large_calls_run_the_compiled_core_with_the_numpy_bits(built):
     numpy path's bit for bit; its directions follow from its own stream of uniforms."""
     from phasedb.phase import kernels as K
     from phasedb.phase.compiled import COMPILED_MIN_SAMPLES, numpy_only
-    from phasedb.geometry import scatter_directions
+    from phasedb.foundation.geometry import scatter_directions
     from phasedb.phase.packing import stream_key
 
     n = COMPILED_MIN_SAMPLES + 77

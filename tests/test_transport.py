@@ -248,7 +248,7 @@ def test_hdf5_round_trip(tmp_path):
 def test_load_refuses_what_is_not_a_result(tmp_path):
     import h5py
 
-    from phasedb.errors import DatabaseError
+    from phasedb.foundation.errors import DatabaseError
 
     bad = tmp_path / "other.h5"
     with h5py.File(bad, "w") as f:
@@ -360,14 +360,14 @@ def test_hdf5_round_trip_of_a_sweep(tmp_path):
 
 @pytest.mark.parametrize("threads", [0, -2, 10_000, 1.5, True])
 def test_threads_outside_what_numba_may_use_are_refused(threads):
-    from phasedb.errors import ParameterError
+    from phasedb.foundation.errors import ParameterError
 
     with pytest.raises(ParameterError, match="threads"):
         run(slab(0.9, 1.0, 0.5), photons=10, threads=threads)
 
 
 def test_local_client_needs_a_positive_worker_count():
-    from phasedb.errors import ParameterError
+    from phasedb.foundation.errors import ParameterError
     from phasedb.transport import local_client
 
     with pytest.raises(ParameterError, match="workers must be an integer >= 1"):

@@ -86,7 +86,7 @@ def test_a_sweep_prints_one_column_per_wavelength(capsys, tmp_path):
     (None, ("--scheduler", "tcp://127.0.0.1:9"), "--scheduler 'tcp://127.0.0.1:9'"),
 ])
 def test_user_errors_are_one_line_and_exit_2(capsys, tmp_path, monkeypatch, edit, argv, fragment):
-    monkeypatch.setattr("phasedb.cluster.CONNECT_TIMEOUT_S", 1)  # nothing listens on port 9
+    monkeypatch.setattr("phasedb.foundation.cluster.CONNECT_TIMEOUT_S", 1)  # nothing listens on port 9
     path = tmp_path / "s.toml"
     text = EXAMPLE.read_text()
     path.write_text(text.replace(*edit) if edit else text)

@@ -12,7 +12,7 @@ import h5py
 import numpy as np
 import pytest
 
-from phasedb.errors import DatabaseError
+from phasedb.foundation.errors import DatabaseError
 from phasedb.measured.sealed import seal
 from phasedb.transport import Layer, Sample, load_result, run
 from phasedb.transport.result import FORMAT_NAME, LAYOUT_VERSION

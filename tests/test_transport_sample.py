@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from phasedb.errors import ParameterError, PhaseDBError
+from phasedb.foundation.errors import ParameterError, PhaseDBError
 from phasedb.scene.scene import SceneError
 from phasedb.transport import Layer, Sample
 from phasedb.transport.sample import parse_phase

@@ -13,8 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from phasedb.errors import ParameterError
-from phasedb.jsonable import to_jsonable
+from phasedb.foundation.errors import ParameterError
+from phasedb.foundation.jsonable import to_jsonable
 from phasedb.transport import Layer, Sample, load_result, run
 from phasedb.transport.mcml import grid_layers, mcml_arrays
 from phasedb.transport.tallies import MCML_PI, TALLIES, Grid, tally_layout

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from phasedb.errors import ParameterError
+from phasedb.foundation.errors import ParameterError
 from phasedb.phase.hg import HenyeyGreenstein
 from phasedb.phase.truncated import TABLE_TOLERANCE, TruncatedHG
 

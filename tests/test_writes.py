@@ -12,7 +12,7 @@ import pytest
 from phasedb import PhaseDB
 from phasedb.cli import main
 from phasedb.database.db import default_database_path, shipped_data_files
-from phasedb.errors import OutputError
+from phasedb.foundation.errors import OutputError
 from phasedb.measured.store import atomic_write
 
 

@@ -18,7 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from .. import __version__
-from ..errors import DataFileError, ParameterError
+from ..foundation.errors import DataFileError, ParameterError
 from ..measured.dense import DenseTissue, chunk_bounds
 from ..measured.profile import PROFILE_INTERPRETATION, Profile
 from ..measured.store import STORE_MODES, DatabaseContents, TissueRecord

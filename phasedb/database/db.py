@@ -25,7 +25,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from .. import __version__
-from ..errors import (
+from ..foundation.errors import (
     DataFileError,
     DatabaseError,
     ParameterTypeError,

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError, unknown_name_error
+from ..foundation.errors import ParameterError, unknown_name_error
 from ..measured.profile import Profile
 from .tails import Tail
 

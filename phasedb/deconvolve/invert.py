@@ -31,7 +31,7 @@ slab (:class:`~phasedb.deconvolve.forward.GoniometerSlab`). The method (docs/met
    mean cosine is reported.
 
 A measurement no single-scattering profile can produce at that optical thickness raises
-:class:`~phasedb.errors.InfeasibleMeasurementError` with one line saying why.
+:class:`~phasedb.foundation.errors.InfeasibleMeasurementError` with one line saying why.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InfeasibleMeasurementError, ParameterError
+from ..foundation.errors import InfeasibleMeasurementError, ParameterError
 from ..measured.profile import Profile
 from .forward import GoniometerSlab, phase_table, unscattered_bounds
 from .tails import DEFAULT_TAIL, TAIL_MODELS, Tail, tail_for
@@ -530,7 +530,7 @@ def deconvolve(measured: Profile, optical_thickness: float, *, albedo: float = 1
         raise ParameterError(f"deconvolve needs a Profile, got {type(measured).__name__}")
     slab = GoniometerSlab(optical_thickness, albedo, n_sample, n_outside, unscattered)
     if tail not in TAIL_MODELS:
-        from ..errors import unknown_name_error
+        from ..foundation.errors import unknown_name_error
 
         raise unknown_name_error("tail model", tail, TAIL_MODELS)
     from ..transport.sample import check_photons, check_seed

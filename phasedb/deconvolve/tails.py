@@ -33,7 +33,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from ..errors import unknown_name_error
+from ..foundation.errors import unknown_name_error
 
 __all__ = ["TAIL_MODELS", "DEFAULT_TAIL", "Tail", "tail_for", "solid_angle_sr", "TAIL_STEP_DEG"]
 

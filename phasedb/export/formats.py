@@ -6,7 +6,7 @@ it the way the target program does, how closely the encoded distribution reprodu
 profile (:attr:`ExportResult.errors`), and refuses an export that misses the format's own
 check (:func:`smallest_passing_size` names the smallest size that meets it). The readers
 (:func:`read_export`) are small re-implementations of each program's interpretation, with
-the distribution interface of :class:`phasedb.distribution.DistributionMixin` (``pdf`` per
+the distribution interface of :class:`phasedb.foundation.distribution.DistributionMixin` (``pdf`` per
 steradian, ``pdf_theta``, ``cdf``, ``ppf``, ``sample``, ``sample_directions``,
 ``mean_cosine``, ``bin_fractions``), so the goniometer and the tests can measure an exported
 table exactly as the renderer will see it.
@@ -26,9 +26,9 @@ from typing import Mapping
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..foundation.errors import ParameterError
 from ..measured.profile import Profile
-from ..numerics import check_memory, lookup
+from ..foundation.numerics import check_memory, lookup
 from .mcx import MCX, MCXInverseCDF, mcx_invcdf
 from .metadata import profile_metadata
 from .mitsuba import MITSUBA, MitsubaTabphase, mitsuba_values, theta_from_mu

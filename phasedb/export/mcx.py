@@ -59,15 +59,15 @@ import math
 
 import numpy as np
 
-from ..errors import DataFileError, ParameterError
+from ..foundation.errors import DataFileError, ParameterError
 from ..measured.profile import Profile
-from ..geometry import sample_directions
-from ..distribution import DistributionMixin
-from ..numerics import as_float, as_rng, as_result, check_probabilities
+from ..foundation.geometry import sample_directions
+from ..foundation.distribution import DistributionMixin
+from ..foundation.numerics import as_float, as_rng, as_result, check_probabilities
 from ..phase.table import DEFAULT_METHOD, TABLE_METHODS, LookupTable
 from .metadata import profile_metadata
 from .mitsuba import theta_from_mu
-from ..numerics import check_size as check_sample_size
+from ..foundation.numerics import check_size as check_sample_size
 from .sizes import check_size
 from .target import ExportFormat, check_model_option, profile_document_metadata
 
@@ -86,7 +86,7 @@ DEFAULT_MCX_VERSION = "2024.2"
 
 def check_mcx_version(version) -> str:
     """``version`` as a key of :data:`MCX_VERSIONS`, or the one-line error listing them."""
-    from ..numerics import lookup
+    from ..foundation.numerics import lookup
 
     lookup(MCX_VERSIONS, version, "MCX version (--mcx-version)")
     return version
@@ -206,7 +206,7 @@ class MCXInverseCDF(DistributionMixin):
         return out if out.ndim else out[()]
 
     def sample_directions(self, incident, size=None, *, rng=None):
-        """Unit directions about ``incident`` (see :func:`phasedb.geometry.sample_directions`)."""
+        """Unit directions about ``incident`` (see :func:`phasedb.foundation.geometry.sample_directions`)."""
         return sample_directions(self, incident, size, rng=rng)
 
     def table(self) -> LookupTable:

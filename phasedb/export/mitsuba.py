@@ -49,13 +49,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import DataFileError, ParameterError
+from ..foundation.errors import DataFileError, ParameterError
 from ..measured.profile import Profile
-from ..geometry import sample_directions
-from ..distribution import DistributionMixin
-from ..numerics import (as_float, as_result, as_rng, check_probabilities,
+from ..foundation.geometry import sample_directions
+from ..foundation.distribution import DistributionMixin
+from ..foundation.numerics import (as_float, as_result, as_rng, check_probabilities,
                         theta_from_one_minus_cos)
-from ..numerics import check_size as check_sample_size
+from ..foundation.numerics import check_size as check_sample_size
 from .sizes import check_size
 from .target import ExportFormat, check_model_option
 
@@ -179,7 +179,7 @@ class MitsubaTabphase(DistributionMixin):
         return out if out.ndim else out[()]
 
     def sample_directions(self, incident, size=None, *, rng=None):
-        """Unit directions about ``incident`` (see :func:`phasedb.geometry.sample_directions`)."""
+        """Unit directions about ``incident`` (see :func:`phasedb.foundation.geometry.sample_directions`)."""
         return sample_directions(self, incident, size, rng=rng)
 
 

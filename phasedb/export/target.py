@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from ..measured.profile import CDF_INTERPOLATIONS
-from ..numerics import lookup
+from ..foundation.numerics import lookup
 
 __all__ = ["ExportFormat", "check_model_option", "profile_model", "profile_document_metadata"]
 

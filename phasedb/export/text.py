@@ -15,9 +15,9 @@ import json
 
 import numpy as np
 
-from ..errors import DataFileError
+from ..foundation.errors import DataFileError
 from ..measured.profile import Profile
-from ..numerics import lookup, one_minus_cos
+from ..foundation.numerics import lookup, one_minus_cos
 from ..phase.table import TABLE_METHODS, LookupTable
 from ..scene.table_accuracy import table_bin_error_pct, table_model_for
 from .metadata import profile_metadata

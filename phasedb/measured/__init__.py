@@ -3,6 +3,6 @@
 ``loader`` reads and validates the CSV files, ``profile`` holds :class:`Profile` (one cumulative
 profile with its interpolation between measured angles), ``store`` owns the HDF5 layout of a
 database and the atomic write every phasedb file goes through. This is the lowest layer above
-the foundation (:mod:`phasedb.errors`, :mod:`phasedb.numerics`, :mod:`phasedb.jsonable`): it
+the foundation (:mod:`phasedb.foundation.errors`, :mod:`phasedb.foundation.numerics`, :mod:`phasedb.foundation.jsonable`): it
 imports nothing else of phasedb.
 """

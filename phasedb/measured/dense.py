@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataFileError
+from ..foundation.errors import DataFileError
 
 __all__ = ["DenseTissue", "open_dense", "chunk_bounds", "dense_file_hash"]
 

@@ -42,7 +42,7 @@ def max_input_bytes(error) -> int:
 def path_argument(path, name: str) -> Path:
     """``path`` as a Path if it is a path (str or os.PathLike, not empty), else a one-line
     ParameterTypeError naming the parameter ``name`` (``Path(5)`` raises deep inside)."""
-    from ..errors import ParameterTypeError
+    from ..foundation.errors import ParameterTypeError
 
     if not isinstance(path, (str, os.PathLike)) or not str(os.fspath(path)):
         raise ParameterTypeError(f"{name} must be a file path (str or os.PathLike), got {path!r:.60}")

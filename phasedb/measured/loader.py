@@ -9,7 +9,7 @@ The format is the one of ``data/bruls_vanderleun_1984.csv``::
 Column headers after the first two are the bins' upper edges in degrees (strictly
 increasing in (0, 180]); cells are the cumulative percentage of transmitted radiation within
 each edge, normalised to 100 at the last one. Every value is checked; the first problem found
-raises a :class:`~phasedb.errors.DataFileError` naming the file, the line, the column and
+raises a :class:`~phasedb.foundation.errors.DataFileError` naming the file, the line, the column and
 the way out. Parsing is pure: the caller gives the text (:func:`parse_csv`) or the path
 (:func:`load_csv`).
 
@@ -32,8 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataFileError
-from ..numerics import parse_number
+from ..foundation.errors import DataFileError
+from ..foundation.numerics import parse_number
 from .inputs import read_input
 from .profile import Profile
 
@@ -202,7 +202,7 @@ def _plain_rows(lines, n_columns: int, renormalize: bool):
     values in [0, 100] and non-decreasing, no (tissue, wavelength) twice, and each row
     normalised (or ``renormalize``). Exactly the rows :func:`_parse_row` and
     :func:`_normalise` accept, with the same numbers to the last bit: a cell of digits and
-    one point is what :data:`phasedb.numerics.DECIMAL_PATTERN` accepts; ``float(cell + "e-2")`` is the double
+    one point is what :data:`phasedb.foundation.numerics.DECIMAL_PATTERN` accepts; ``float(cell + "e-2")`` is the double
     nearest cell / 100, as ``float(Decimal(cell) / 100)`` is when the cell has no more
     digits than the decimal context's precision (checked); the rest is the same arithmetic
     on whole arrays. If any row is not plain this returns None and the caller reads the

@@ -29,10 +29,10 @@ from typing import Mapping
 
 import numpy as np
 
-from ..errors import ParameterError, unknown_name_error
-from ..geometry import sample_directions
-from ..distribution import DistributionMixin
-from ..numerics import (as_float, as_result, as_rng, check_probabilities,
+from ..foundation.errors import ParameterError, unknown_name_error
+from ..foundation.geometry import sample_directions
+from ..foundation.distribution import DistributionMixin
+from ..foundation.numerics import (as_float, as_result, as_rng, check_probabilities,
                         numeric_array, real_number,
                         check_size, lookup, one_minus_cos,
                         theta_from_one_minus_cos)
@@ -476,7 +476,7 @@ class Profile(DistributionMixin):
     def sample_directions(self, incident, size=None, *, rng=None):
         """Unit directions scattered about ``incident``: theta from :meth:`sample`, phi uniform.
 
-        Through :func:`phasedb.geometry.sample_directions` (the foundation's geometry).
+        Through :func:`phasedb.foundation.geometry.sample_directions` (the foundation's geometry).
 
         Parameters
         ----------

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DatabaseError
+from ..foundation.errors import DatabaseError
 
 __all__ = ["USERBLOCK_BYTES", "IN_MEMORY_BYTES", "MAX_OBJECTS", "MAX_ATTRIBUTES", "seal",
            "open_sealed", "check_hard_links", "check_members", "read_array", "text_attr",

@@ -26,7 +26,7 @@ behind. Reads verify the file's SHA-256 (kept in its HDF5 user block) before h5p
 anything, then check the format, the layout version (exactly a known integer), that every
 link is a hard link, every shape against the layout before reading it, finiteness,
 monotonicity and the provenance's types, and refuse anything else with one
-:class:`~phasedb.errors.DatabaseError` line.
+:class:`~phasedb.foundation.errors.DatabaseError` line.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DatabaseError, OutputError
+from ..foundation.errors import DatabaseError, OutputError
 from .inputs import path_argument
 from .loader import TISSUE_NAME_PATTERN
 from .sealed import USERBLOCK_BYTES, check_hard_links, check_version, memory_budget, open_sealed, read_array, seal
@@ -388,7 +388,7 @@ def write_database(path, contents: DatabaseContents, *, force: bool = False) -> 
     Raises
     ------
     DatabaseError
-        If the target cannot be written (:class:`~phasedb.errors.OutputError`) or the
+        If the target cannot be written (:class:`~phasedb.foundation.errors.OutputError`) or the
         written file fails verification; the previous file at ``path``, if any, is then
         unchanged.
     """

@@ -49,7 +49,7 @@ import math
 
 import numpy as np
 
-from ..errors import ParameterError, WavelengthError
+from ..foundation.errors import ParameterError, WavelengthError
 from .tables import WL_CELL_NM, PluginTables, bracket_wavelength, plugin_tables
 from .variants import import_mitsuba
 

@@ -36,8 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError, WavelengthError
-from ..numerics import one_minus_cos, theta_from_one_minus_cos
+from ..foundation.errors import ParameterError, WavelengthError
+from ..foundation.numerics import one_minus_cos, theta_from_one_minus_cos
 from ..phase.table import TABLE_METHODS, LookupTable
 
 __all__ = ["PluginTables", "plugin_tables", "bracket_wavelength", "blended_table",

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import sys
 
-from ..errors import MissingDependencyError
+from ..foundation.errors import MissingDependencyError
 
 __all__ = ["MIN_LLVM", "import_mitsuba", "llvm_version", "llvm_ready", "choose_variant",
            "LLVM_HINT", "say_once"]
@@ -96,7 +96,7 @@ def choose_variant(preferred, fallback, *, quiet: bool = False, stream=None) -> 
                 say_once(f"phasedb: using Mitsuba's {fallback} instead of {preferred}: {why}",
                          stream)
     if name not in mi.variants():
-        from ..errors import ParameterError
+        from ..foundation.errors import ParameterError
 
         raise ParameterError(f"Mitsuba variant {name!r} is not in this build; it has "
                              f"{', '.join(mi.variants())}")

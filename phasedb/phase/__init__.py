@@ -8,7 +8,7 @@ families without a closed-form inverse share and ``moments`` their g, gamma and 
 distribution, ``packing`` flattens any of them into arrays, and ``kernels`` holds the compiled
 (numba) loops they share, loaded through ``compiled`` (the families' polar steps in
 ``family_kernels``). The numpy geometry of directions, the
-compiled loops' reference, is the foundation's :mod:`phasedb.geometry`. It may import the
+compiled loops' reference, is the foundation's :mod:`phasedb.foundation.geometry`. It may import the
 foundation and :mod:`phasedb.measured` (a table is built from a
 :class:`~phasedb.measured.profile.Profile`), nothing above.
 """

@@ -84,7 +84,7 @@ def compiled_directions(core, packed, n: np.ndarray, batch: tuple, rng, dtype,
         float32 ulps of 1, 9.5e-7) of the float64 direction of the same uniforms;
         deviations from ``n`` below about 6e-8 rad are lost to float32 itself.
     out : ndarray, shape batch + (3,), optional
-        A checked buffer (:func:`phasedb.geometry.direction_output`) of ``dtype`` to write.
+        A checked buffer (:func:`phasedb.foundation.geometry.direction_output`) of ``dtype`` to write.
 
     Returns
     -------

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Callable, Mapping
 
-from ..numerics import lookup
+from ..foundation.numerics import lookup
 from .fournier_forand import FournierForand
 from .gegenbauer import Gegenbauer
 from .hg import HenyeyGreenstein, TwoTermHG

@@ -18,7 +18,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from ..errors import ParameterError, ParameterTypeError, unknown_name_error
+from ..foundation.errors import ParameterError, ParameterTypeError, unknown_name_error
 from .hg import HenyeyGreenstein
 
 __all__ = ["FitResult", "FIT_METRICS", "METRIC_UNITS", "fit_hg", "hg_bin_fractions",

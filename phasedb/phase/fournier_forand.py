@@ -44,9 +44,9 @@ import math
 
 import numpy as np
 
-from ..errors import ParameterError
-from ..distribution import DistributionMixin
-from ..numerics import (as_float, as_number, as_result, as_rng,
+from ..foundation.errors import ParameterError
+from ..foundation.distribution import DistributionMixin
+from ..foundation.numerics import (as_float, as_number, as_result, as_rng,
                         check_probabilities, check_size)
 from .hg import distribution_directions, step_directions
 from .inverse import invert_cdf, quantile_nodes

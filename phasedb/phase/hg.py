@@ -54,7 +54,7 @@ are not) and lies in ``[0, pi/2]``, so ``theta`` lies in ``[0, pi]`` and its cos
 ``[-1, 1]``: never NaN, never outside the sphere. ``sqrt(q A)`` is taken as
 ``sqrt(q) sqrt(A)`` where ``q A`` would be subnormal so that no precision is lost there.
 ``1 - mu = 2 (y/B)^2`` with ``y = (1 - g) sqrt(q A)`` likewise keeps full relative
-precision for the direction builder (:mod:`phasedb.geometry`).
+precision for the direction builder (:mod:`phasedb.foundation.geometry`).
 
 Edges and conventions
 ---------------------
@@ -71,10 +71,10 @@ from __future__ import annotations
 import math
 import numpy as np
 
-from ..errors import ParameterError, ParameterTypeError
-from ..distribution import DistributionMixin
-from ..numerics import as_float, as_result, as_rng, check_probabilities, check_size
-from ..geometry import (assemble_directions, batch_shape, direction_output,
+from ..foundation.errors import ParameterError, ParameterTypeError
+from ..foundation.distribution import DistributionMixin
+from ..foundation.numerics import as_float, as_result, as_rng, check_probabilities, check_size
+from ..foundation.geometry import (assemble_directions, batch_shape, direction_output,
                         store_directions, unit_vectors)
 from .compiled import COMPILED_MIN_SAMPLES, compiled_core, compiled_directions
 from .packing import pack_hg, pack_two_term_hg, register_packer
@@ -356,7 +356,7 @@ class HenyeyGreenstein(DistributionMixin):
         """``1 - cos(ppf(q))`` in [0, 2], to full relative precision (no cancellation).
 
         ``1 - mu = 2 (y / B)^2`` with ``y = (1 - g) sqrt(q A)``; use it with
-        :func:`phasedb.geometry.scatter_directions_one_minus_cos`.
+        :func:`phasedb.foundation.geometry.scatter_directions_one_minus_cos`.
 
         Parameters
         ----------
@@ -466,7 +466,7 @@ class HenyeyGreenstein(DistributionMixin):
         The polar step gives ``1 - cos theta = 2 t^2`` and ``sin theta = 2 t c`` from the
         half-angle forms (both to full relative precision, within 6 and 7 ulps of the exact
         values), the azimuth is ``2 pi xi2``, and the vector is assembled as
-        ``n + sin(theta) u - (1 - cos theta) n`` (:mod:`phasedb.geometry`).
+        ``n + sin(theta) u - (1 - cos theta) n`` (:mod:`phasedb.foundation.geometry`).
 
         Calls of at least :data:`~phasedb.phase.compiled.COMPILED_MIN_SAMPLES` directions
         run the compiled core (:mod:`phasedb.phase.kernels`) in one multi-threaded pass,
@@ -488,7 +488,7 @@ class HenyeyGreenstein(DistributionMixin):
             :data:`phasedb.phase.kernels.FLOAT32_DIRECTION_ERROR`.
         out : ndarray, shape (batch) + (3,), optional
             A buffer reused from call to call, written and returned
-            (:func:`phasedb.geometry.direction_output` says what it must be).
+            (:func:`phasedb.foundation.geometry.direction_output` says what it must be).
 
         Returns
         -------

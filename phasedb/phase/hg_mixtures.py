@@ -31,10 +31,10 @@ import math
 
 import numpy as np
 
-from ..errors import ParameterError, ParameterTypeError
-from ..geometry import assemble_directions
-from ..distribution import DistributionMixin
-from ..numerics import as_float, as_result, as_rng, check_probabilities, check_size
+from ..foundation.errors import ParameterError, ParameterTypeError
+from ..foundation.geometry import assemble_directions
+from ..foundation.distribution import DistributionMixin
+from ..foundation.numerics import as_float, as_result, as_rng, check_probabilities, check_size
 from .hg import HenyeyGreenstein, check_g, distribution_directions
 from .inverse import invert_cdf
 from .packing import KIND_IHG, KIND_MHG, PackedPhase, register_packer

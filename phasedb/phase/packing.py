@@ -14,8 +14,8 @@ from typing import Mapping, NamedTuple
 
 import numpy as np
 
-from ..errors import ParameterError
-from ..numerics import lookup
+from ..foundation.errors import ParameterError
+from ..foundation.numerics import lookup
 
 __all__ = [
     "PackedPhase",

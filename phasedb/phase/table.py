@@ -74,10 +74,10 @@ from typing import Mapping
 
 import numpy as np
 
-from ..errors import ParameterError, ParameterTypeError
+from ..foundation.errors import ParameterError, ParameterTypeError
 from ..measured.profile import Profile
-from ..distribution import DistributionMixin
-from ..numerics import (as_float, as_result, as_rng, check_probabilities,
+from ..foundation.distribution import DistributionMixin
+from ..foundation.numerics import (as_float, as_result, as_rng, check_probabilities,
                         check_size, lookup, numeric_array,
                         one_minus_cos, theta_from_one_minus_cos)
 from .compiled import COMPILED_MIN_SAMPLES, compiled_core, compiled_if_ready
@@ -1039,7 +1039,7 @@ class LookupTable(DistributionMixin):
 
         The same contract as :meth:`phasedb.phase.hg.HenyeyGreenstein.sample_directions`:
         the polar angle is ``sample`` (one uniform each), then the azimuth ``2 pi xi2``; the
-        vector is assembled by :func:`phasedb.geometry.scatter_directions`. Calls of
+        vector is assembled by :func:`phasedb.foundation.geometry.scatter_directions`. Calls of
         at least :data:`~phasedb.phase.compiled.COMPILED_MIN_SAMPLES` directions run the
         compiled core in one multi-threaded pass (the same table read-out; the sines and
         cosines from fdlibm's polynomials, within 1-2 ulps of numpy's), with uniforms from
@@ -1058,14 +1058,14 @@ class LookupTable(DistributionMixin):
             :data:`phasedb.phase.kernels.FLOAT32_DIRECTION_ERROR`.
         out : ndarray, shape (batch) + (3,), optional
             A buffer reused from call to call, written and returned
-            (:func:`phasedb.geometry.direction_output` says what it must be).
+            (:func:`phasedb.foundation.geometry.direction_output` says what it must be).
 
         Returns
         -------
         ndarray, shape (batch) + (3,)
             Unit vectors with ``d . n = cos theta``.
         """
-        from ..geometry import (batch_shape, direction_output, scatter_directions,
+        from ..foundation.geometry import (batch_shape, direction_output, scatter_directions,
                                 store_directions, unit_vectors)
         from .compiled import compiled_directions
 

@@ -22,9 +22,9 @@ import math
 
 import numpy as np
 
-from ..errors import ParameterError
-from ..distribution import DistributionMixin
-from ..numerics import as_float, as_result, as_rng, check_probabilities, check_size
+from ..foundation.errors import ParameterError
+from ..foundation.distribution import DistributionMixin
+from ..foundation.numerics import as_float, as_result, as_rng, check_probabilities, check_size
 from .hg import HenyeyGreenstein
 from .packing import register_packer
 

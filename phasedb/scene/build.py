@@ -8,8 +8,8 @@ import numpy as np
 
 from .. import __version__
 from ..database.db import PhaseDB
-from ..errors import ParameterError
-from ..numerics import MAX_CALL_BYTES
+from ..foundation.errors import ParameterError
+from ..foundation.numerics import MAX_CALL_BYTES
 from ..phase.table import TABLE_METHODS, LookupTable
 from .table_accuracy import cdf_distance, sized_by_bins, table_bin_error_pct
 from .io import MaterialData
@@ -98,7 +98,7 @@ def _sized_table(scene: Scene, prof, dtype) -> LookupTable:
     """The smallest table of ``prof`` meeting the scene's target, or the one-line error.
 
     The search tries sizes up to ``tables.max_size``, and no further than the memory one
-    call may use (:data:`phasedb.numerics.MAX_CALL_BYTES`): a target that would need more
+    call may use (:data:`phasedb.foundation.numerics.MAX_CALL_BYTES`): a target that would need more
     is refused with the memory it would take, not run out of memory.
     """
     cap = min(scene.max_size, MAX_CALL_BYTES // SIZING_BYTES_PER_NODE)
@@ -114,7 +114,7 @@ def _sized_table(scene: Scene, prof, dtype) -> LookupTable:
                 f"{prof.tissue} at {prof.wavelength_nm:g} nm: {exc}; trying sizes up to "
                 f"tables.max_size = {scene.max_size} would need {need / 1e9:.3g} GB of memory, "
                 f"more than the {MAX_CALL_BYTES / 1e9:.3g} GB one call may use "
-                "(phasedb.numerics.MAX_CALL_BYTES); loosen [accuracy]"
+                "(phasedb.foundation.numerics.MAX_CALL_BYTES); loosen [accuracy]"
             ) from None
         raise ParameterError(
             f"{prof.tissue} at {prof.wavelength_nm:g} nm: {exc}; loosen [accuracy] or raise "

@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DatabaseError, ParameterError
+from ..foundation.errors import DatabaseError, ParameterError
 from ..measured.sealed import (USERBLOCK_BYTES, check_hard_links, check_version, memory_budget,
                                open_sealed, read_array, seal)
 from ..measured.profile import SOURCES as PROFILE_SOURCES

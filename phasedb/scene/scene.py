@@ -39,7 +39,7 @@ never applied silently: the scene must say it, at the top level or per material.
 Parsing (:meth:`Scene.from_toml`) checks every key and type and names what is wrong by its
 TOML key path (``materials[1].tissue``); :meth:`Scene.check` then checks the scene against
 a database (tissues exist, wavelengths lie in range or have a policy). Every failure is a
-:class:`~phasedb.errors.PhaseDBError` child with one line naming the key, the value and the
+:class:`~phasedb.foundation.errors.PhaseDBError` child with one line naming the key, the value and the
 way out.
 """
 
@@ -53,7 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from ..database.db import EXTRAPOLATIONS
-from ..errors import ParameterError, UnknownTissueError, WavelengthError
+from ..foundation.errors import ParameterError, UnknownTissueError, WavelengthError
 from ..phase.table import TABLE_METHODS
 
 if sys.version_info >= (3, 11):

@@ -51,10 +51,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DatabaseError, ParameterError, WavelengthError
+from ..foundation.errors import DatabaseError, ParameterError, WavelengthError
 from ..measured.profile import Profile
 from ..measured.store import atomic_write
-from ..numerics import as_rng, check_probabilities, check_size, numeric_array
+from ..foundation.numerics import as_rng, check_probabilities, check_size, numeric_array
 from ..phase.compiled import COMPILED_MIN_SAMPLES, compiled_core, compiled_if_ready
 from ..phase.packing import KIND_TABLE_THETA, split_cells, stream_key
 from ..phase.table import TABLE_METHODS, LookupTable, breakpoint_grid
@@ -590,14 +590,14 @@ class TableSet:
             :data:`phasedb.phase.kernels.FLOAT32_DIRECTION_ERROR`.
         out : ndarray, shape (broadcast shape) + (3,), optional
             A buffer reused from call to call, written and returned
-            (:func:`phasedb.geometry.direction_output` says what it must be).
+            (:func:`phasedb.foundation.geometry.direction_output` says what it must be).
 
         Returns
         -------
         ndarray, shape (broadcast shape) + (3,)
             Unit vectors with ``d . n = cos(theta)``; the azimuth is uniform.
         """
-        from ..geometry import (direction_output, scatter_directions, store_directions,
+        from ..foundation.geometry import (direction_output, scatter_directions, store_directions,
                                 unit_vectors)
 
         rng = as_rng(rng)

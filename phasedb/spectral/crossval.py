@@ -19,9 +19,9 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..foundation.errors import ParameterError
 from ..measured.profile import Profile
-from ..numerics import lookup
+from ..foundation.numerics import lookup
 from ..phase.fit import fit_hg, hg_bin_fractions
 from . import interpolate
 from .cumulative import fractions, rms, valid_cumulative

@@ -34,7 +34,7 @@ from typing import Mapping
 
 import numpy as np
 
-from ..errors import MissingDependencyError, ParameterError
+from ..foundation.errors import MissingDependencyError, ParameterError
 
 __all__ = [
     "SizeDistribution",

@@ -18,9 +18,9 @@ from types import MappingProxyType
 
 import numpy as np
 
-from ..errors import ParameterError, unknown_name_error
+from ..foundation.errors import ParameterError, unknown_name_error
 from ..measured.store import atomic_write
-from ..numerics import check_memory
+from ..foundation.numerics import check_memory
 
 __all__ = ["MIE_DATASETS", "mie_dataset", "write_intralipid", "write_beads", "BEADS"]
 

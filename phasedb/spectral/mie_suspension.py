@@ -32,9 +32,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..foundation.errors import ParameterError
 from ..phase.families import Family, register_family
-from ..numerics import as_number
+from ..foundation.numerics import as_number
 from ..phase.table import LookupTable
 from .mie import angular_nodes, mie_kernel
 

@@ -53,8 +53,8 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from ..errors import ParameterError, WavelengthError, unknown_name_error
-from ..numerics import lookup
+from ..foundation.errors import ParameterError, WavelengthError, unknown_name_error
+from ..foundation.numerics import lookup
 from .cumulative import RESOLUTION, fractions, rms, rms_bin_error_pct, valid_cumulative
 from .interpolate import SCORE_AT_GAP, SCORE_INTERPOLATIONS, bracket
 

@@ -41,7 +41,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path, PurePath
 
-from ..errors import DataFileError, ParameterError, PhaseDBError
+from ..foundation.errors import DataFileError, ParameterError, PhaseDBError
 from .sample import Layer, Sample, parse_phase
 from .tallies import MAX_GRID_SIZE, Grid
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..foundation.errors import ParameterError
 from .estimate import estimate_rows
 from .tallies import MCML_PI, Grid
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataFileError
+from ..foundation.errors import DataFileError
 from .mci import MM_PER_CM, McmlInput
 from .tallies import Grid
 

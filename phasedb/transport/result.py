@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DatabaseError
+from ..foundation.errors import DatabaseError
 from ..measured.inputs import path_argument
 from ..measured.sealed import (USERBLOCK_BYTES, check_hard_links, check_members, check_version,
                                float_attr, int_attr, json_attr, memory_budget, open_sealed,

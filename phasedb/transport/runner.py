@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cluster import dask_client
-from ..errors import ParameterError
+from ..foundation.cluster import dask_client
+from ..foundation.errors import ParameterError
 from .geometry import geometry
 from .photon_loop import grid_array, trace_parallel, trace_serial
 from .phases import pack_stack, resolve_phases
@@ -276,5 +276,5 @@ def run(sample, photons=None, seed=None, threads=None, client=None, *, db=None,
 
 def local_client(workers: int):
     """A dask LocalCluster of ``workers`` single-threaded worker processes, and its Client
-    (a context manager: :func:`phasedb.cluster.dask_client` with ``workers``)."""
+    (a context manager: :func:`phasedb.foundation.cluster.dask_client` with ``workers``)."""
     return dask_client(workers=workers)

@@ -67,8 +67,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..errors import ParameterError
-from ..numerics import parse_number
+from ..foundation.errors import ParameterError
+from ..foundation.numerics import parse_number
 from ..phase.families import FAMILIES, phase_syntax
 from ..spectral import mie_suspension as _mie  # noqa: F401 (registers the family "mie")
 from .tallies import Grid

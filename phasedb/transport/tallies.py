@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..foundation.errors import ParameterError
 
 __all__ = ["Tally", "TALLIES", "TALLY_ID", "SIZES", "Layout", "tally_layout", "Grid",
            "MCML_PI", "MAX_GRID_SIZE"]

@@ -148,7 +148,7 @@ def section_compression(ctx) -> str:
     """The report section (``ctx``: the report's context: quick, rng, figure, results)."""
     import matplotlib.pyplot as plt
 
-    from ..errors import MissingDependencyError
+    from ..foundation.errors import MissingDependencyError
 
     try:
         study = compression_study(quick=ctx.quick, rng=ctx.rng("compression"))

@@ -29,8 +29,8 @@ from typing import Mapping
 
 import numpy as np
 
-from ..errors import ParameterError
-from ..numerics import check_size
+from ..foundation.errors import ParameterError
+from ..foundation.numerics import check_size
 from .goniometer import Goniometer, noise_floor, relative_error_pct
 from ..measured.profile import Profile
 from ..phase.table import DEFAULT_METHOD, LookupTable
@@ -187,7 +187,7 @@ def check_samples(n, name: str = "n") -> int:
     ------
     ParameterError
         Not an integer, below :data:`MIN_SAMPLES`, or needing more than
-        :data:`phasedb.numerics.MAX_CALL_BYTES` (the message states how much).
+        :data:`phasedb.foundation.numerics.MAX_CALL_BYTES` (the message states how much).
     """
     if isinstance(n, (float, np.floating)) and np.isfinite(n) and float(n).is_integer():
         n = int(n)

@@ -236,7 +236,7 @@ def plot_tradeoff(result, *, x: str = "speed", fig=None):
     (Figure, ndarray of Axes)
     """
     if x not in ("speed", "bytes"):
-        from ..errors import ParameterError
+        from ..foundation.errors import ParameterError
 
         raise ParameterError(f"x must be 'speed' or 'bytes', got {x!r}")
     key = "speed_vs_uniforms" if x == "speed" else "nbytes"

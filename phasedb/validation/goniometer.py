@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ParameterError
-from ..numerics import numeric_array
+from ..foundation.errors import ParameterError
+from ..foundation.numerics import numeric_array
 
 __all__ = [
     "Goniometer",

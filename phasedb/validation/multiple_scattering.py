@@ -56,7 +56,7 @@ def _profiles(db):
 
 def _deconvolve(prof, tau, seed, photons, **kw):
     from ..deconvolve import deconvolve
-    from ..errors import ParameterError
+    from ..foundation.errors import ParameterError
 
     try:  # small traces: one thread spends less on starting threads than a second gains
         return deconvolve(prof, tau, unscattered="exclude", photons=photons, seed=seed,

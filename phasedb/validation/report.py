@@ -23,8 +23,8 @@ from typing import Callable
 import numpy as np
 
 from .. import __version__
-from ..errors import ParameterError
-from ..jsonable import to_jsonable
+from ..foundation.errors import ParameterError
+from ..foundation.jsonable import to_jsonable
 from ..measured.store import atomic_write
 from .compression import section_compression
 from .transport_check import section_transport
@@ -856,7 +856,7 @@ def write_report(
         The contents of ``results.json``.
     """
     from ..database.db import PhaseDB
-    from ..errors import unknown_name_error
+    from ..foundation.errors import unknown_name_error
 
     chosen = SECTIONS
     if sections is not None:

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..foundation.errors import ParameterError
 
 __all__ = ["SIZES", "QUICK_SIZES", "Truth", "TruncatedHG", "hg_truth", "mie_truth", "interpolated_case",
            "tradeoff_study"]
@@ -267,7 +267,7 @@ def tradeoff_study(db, *, quick: bool = False, rng=None, n: int | None = None,
     from .timing import best_times_s
     from ..phase.fit import fit_hg, hg_bin_fractions
     from ..phase.hg import HenyeyGreenstein
-    from ..numerics import as_rng
+    from ..foundation.numerics import as_rng
     from ..phase.table import TABLE_METHODS, LookupTable
 
     say = progress or (lambda s: None)

@@ -2,7 +2,7 @@
 
 :func:`flip_bits` flips one random bit of a file at a time, reads the damaged copy back with
 phasedb's own reader and sorts the outcome: ``refused`` (a one-line
-:class:`~phasedb.errors.PhaseDBError`), ``identical`` (read, and equal to the original in
+:class:`~phasedb.foundation.errors.PhaseDBError`), ``identical`` (read, and equal to the original in
 every array, attribute and model), ``changed`` (read, but different: the silent failure this
 exists to catch) or ``crashed`` (any other exception, or a multi-line message).
 """
@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from phasedb.errors import PhaseDBError
+from phasedb.foundation.errors import PhaseDBError
 from phasedb.measured.sealed import USERBLOCK_BYTES, seal
 from phasedb.measured.store import read_database
-from phasedb.numerics import as_rng
+from phasedb.foundation.numerics import as_rng
 from phasedb.scene.tableset import load_tables
 from phasedb.transport.result import load_result
 

@@ -36,7 +36,7 @@ Steps (one sample)
 :func:`rotate` / :func:`rotate_cs` ``(ux, uy, uz, 1 - cos, sin, phi | cos phi, sin phi)``
     The new unit direction ``d = n + (sin theta u - (1 - cos theta) n)`` in the frame of
     Duff et al. (2017), operation for operation the arithmetic of
-    :mod:`phasedb.geometry`.
+    :mod:`phasedb.foundation.geometry`.
 
 The fused kernels run in parallel over chunks of :data:`CHUNK` samples and, within a chunk,
 in vectorised stages of :data:`BLOCK`; :mod:`~phasedb.phase.kernels.streams` says why their

@@ -1,7 +1,7 @@
 """The direction step: a unit vector turned by (theta, phi) about the propagation direction.
 
 ``d = n + (sin theta u - (1 - cos theta) n)`` in the frame of Duff et al. (2017), operation
-for operation the arithmetic of :mod:`phasedb.geometry`. Part of the compiled core
+for operation the arithmetic of :mod:`phasedb.foundation.geometry`. Part of the compiled core
 (:mod:`phasedb.phase.kernels`).
 """
 
@@ -33,7 +33,7 @@ def rotate(ux, uy, uz, one_minus_cos, sin_theta, phi):  # pragma: no cover - com
 
     ``d = n + (sin theta (cos phi b1 + sin phi b2) - (1 - cos theta) n)`` with the frame
     ``(b1, b2)`` of Duff et al. (2017) about ``n``; the operations of
-    :func:`phasedb.geometry.scatter_directions` in the same order.
+    :func:`phasedb.foundation.geometry.scatter_directions` in the same order.
 
     Parameters
     ----------

@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ...errors import ParameterError
+from ...foundation.errors import ParameterError
 from ...export.formats import export_profile
 from .sheets import MU_A_PER_UNIT, MU_S_PER_UNIT, N_AMBIENT, N_SHEET
 

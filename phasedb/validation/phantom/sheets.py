@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...errors import ParameterError
+from ...foundation.errors import ParameterError
 from ...phase.fit import fit_hg
 from ..experiments import EXPERIMENT_CASES, LITERATURE_G
 

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...errors import ParameterError
+from ...foundation.errors import ParameterError
 from ...transport import Layer, Sample, run
 from .sheets import MU_A_PER_UNIT, MU_S_PER_UNIT, N_AMBIENT, N_SHEET
 

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ...errors import ParameterError
-from ...jsonable import to_jsonable
+from ...foundation.errors import ParameterError
+from ...foundation.jsonable import to_jsonable
 from ...measured.store import atomic_write
 from ..markdown import md_table
 from .render import (

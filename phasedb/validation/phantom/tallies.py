@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ...errors import ParameterError
+from ...foundation.errors import ParameterError
 from ...transport import Layer, Sample, run
 from .sheets import (
     METHODS,

@@ -4,7 +4,7 @@ The spectral model's dask fit (:meth:`phasedb.spectral.pca.SpectralPCA.fit_dask`
 transport (:func:`phasedb.transport.run`) take a ``distributed.Client``; :func:`dask_client`
 makes the one both use, from the CLI's ``--workers N`` (a LocalCluster of N single-threaded
 worker processes on this machine) or ``--scheduler ADDRESS`` (a running cluster's scheduler,
-e.g. ``tcp://host:8786``). Foundation: it imports only :mod:`phasedb.errors` (and dask).
+e.g. ``tcp://host:8786``). Foundation: it imports only :mod:`phasedb.foundation.errors` (and dask).
 """
 
 from __future__ import annotations

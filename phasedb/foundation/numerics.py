@@ -1,6 +1,6 @@
 """Small numerical helpers shared by every layer: random generators, probabilities, angles.
 
-Everything here is foundation: it imports only :mod:`phasedb.errors` and numpy, so the
+Everything here is foundation: it imports only :mod:`phasedb.foundation.errors` and numpy, so the
 measured data, the distributions, the spectral model and the experiments can all use one
 copy of each piece.
 
@@ -27,7 +27,7 @@ as_float(x, name), as_result(a, dtype)
     in the input's float32/float16 dtype if it had one, a numpy scalar for scalar input.
 
 The distribution interface itself (``pdf_theta`` and ``bin_fractions`` from ``pdf`` and
-``cdf``) is :class:`phasedb.distribution.DistributionMixin`.
+``cdf``) is :class:`phasedb.foundation.distribution.DistributionMixin`.
 """
 
 from __future__ import annotations
@@ -97,7 +97,7 @@ def check_memory(need_bytes: int, what: str, way_out: str) -> None:
     if need_bytes > MAX_CALL_BYTES:
         raise ParameterError(
             f"{what} would need {need_bytes / 1e9:.3g} GB of memory, more than the "
-            f"{MAX_CALL_BYTES / 1e9:.3g} GB one call may use (phasedb.numerics.MAX_CALL_BYTES); "
+            f"{MAX_CALL_BYTES / 1e9:.3g} GB one call may use (phasedb.foundation.numerics.MAX_CALL_BYTES); "
             f"{way_out}"
         )
 
@@ -203,7 +203,7 @@ def lookup(registry: Mapping, name, kind: str, cls=ParameterError):
     kind : str
         What the name names, for the message ("table method", "metric", ...).
     cls : type, optional
-        The exception class to raise (a :class:`~phasedb.errors.PhaseDBError` child).
+        The exception class to raise (a :class:`~phasedb.foundation.errors.PhaseDBError` child).
     """
     try:
         return registry[name]

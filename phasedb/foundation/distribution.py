@@ -5,7 +5,7 @@ mixtures, the analytic families, an exported table read back -- is a distributio
 scattering angle with the same small interface, so that the goniometer, the benchmarks, the
 report and a renderer treat them alike. :class:`DistributionMixin` states that interface and
 supplies the part of it that follows from ``pdf`` and ``cdf``. Foundation: it imports only
-:mod:`phasedb.numerics` and numpy.
+:mod:`phasedb.foundation.numerics` and numpy.
 """
 
 from __future__ import annotations

@@ -226,7 +226,7 @@ def sample_directions(dist, incident, size=None, *, rng=None):
 
 def batch_shape(n: np.ndarray, size) -> tuple:
     """The batch shape of a sampler call: ``size`` broadcast with ``n.shape[:-1]``, checked
-    (integers, and memory: :func:`phasedb.numerics.check_size`)."""
+    (integers, and memory: :func:`phasedb.foundation.numerics.check_size`)."""
     if size is None:
         batch = n.shape[:-1]
     else:
