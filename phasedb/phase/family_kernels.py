@@ -4,13 +4,16 @@ Each function maps the packed parameters (``real`` of the family's :class:`Packe
 the uniform ``q`` to ``(1 - cos theta, sin theta)``, both to full relative precision, with
 the arithmetic of the family's numpy ``_scatter_step`` (:mod:`phasedb.phase.hg_mixtures`,
 :mod:`phasedb.phase.gegenbauer`, :mod:`phasedb.phase.fournier_forand`);
-:func:`phasedb.phase.kernels.sample_scatter` dispatches to them by kind (the HG mixtures pick
-their lobe there: HG's step is the core's, the second shape's is here). Fournier-Forand's
+:func:`family_scatter` and :func:`family_theta` dispatch to them by kind, one line per
+family: the core's polar step (:func:`phasedb.phase.kernels.sample_scatter`) hands them every
+kind from :data:`~phasedb.phase.packing.FIRST_FAMILY_KIND` on (the HG mixtures pick their lobe
+there: HG's step is the core's, the second shape's is here). Fournier-Forand's
 step is :mod:`phasedb.phase.inverse`'s algorithm per sample (Newton in ``ln theta`` from the
 packed guide quantiles, then the smallest double whose cdf reaches ``q``, found by walking
 from Newton's angle by ``nextafter``, as a rule two evaluations, or else by bisection),
 followed by the half angle's sine and cosine (libm's, as numpy's). This module imports
-nothing from the core, which imports it.
+nothing from the core, which imports it; the kinds' codes are
+:data:`phasedb.phase.packing.COMPILED_KINDS`'.
 """
 
 from __future__ import annotations
@@ -20,9 +23,10 @@ import math
 import numpy as np
 from numba import njit
 
+from .packing import KIND_FF, KIND_GK, KIND_IHG, KIND_MHG
 
-__all__ = ["cos2_scatter", "gk_scatter", "ff_cdf", "ff_theta",
-           "ff_scatter"]
+__all__ = ["cos2_scatter", "gk_scatter", "ff_cdf", "ff_theta", "ff_scatter",
+           "family_scatter", "family_theta"]
 
 _PI = math.pi
 
@@ -206,3 +210,49 @@ def ff_scatter(real, q):  # pragma: no cover - compiled
     h = 0.5 * ff_theta(real, q)
     t, c = math.sin(h), math.cos(h)
     return 2.0 * t * t, 2.0 * t * c
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def isotropic_scatter(q):  # pragma: no cover - compiled
+    """The isotropic shape: ``1 - cos = 2 q``, ``sin = 2 sqrt(q (1 - q))``."""
+    return 2.0 * q, 2.0 * math.sqrt(q * (1.0 - q))
+
+
+# -- the dispatch: one line per family ---------------------------------------------------------
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def family_scatter(kind, real, q):  # pragma: no cover - compiled
+    """``(1 - cos theta, sin theta)`` at ``q`` of the family ``kind`` (a mixture's second
+    shape, once the core has picked it), or ``(-1, -1)`` for a kind that is no family."""
+    if kind == KIND_MHG:
+        return cos2_scatter(q)
+    if kind == KIND_IHG:
+        return isotropic_scatter(q)
+    if kind == KIND_GK:
+        return gk_scatter(real, q)
+    if kind == KIND_FF:
+        return ff_scatter(real, q)
+    return -1.0, -1.0
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def family_theta(kind, real, q):  # pragma: no cover - compiled
+    """theta at ``q`` for a family that computes the angle itself, else ``-1`` (the core then
+    takes ``atan2(sin, 1 - cos)`` of :func:`family_scatter`)."""
+    if kind == KIND_FF:
+        return ff_theta(real, q)
+    return -1.0
+
+
+def drop_stale_cache(folder=None) -> bool:
+    """Drop this module's numba cache when a file it compiles in (the kinds' codes of
+    :mod:`phasedb.phase.packing`) has changed; runs at import. ``folder`` is for tests."""
+    import sys
+
+    from .numba_cache import drop_stale_module_cache
+
+    return drop_stale_module_cache(sys.modules[__name__], folder)
+
+
+drop_stale_cache()

@@ -38,6 +38,10 @@ __all__ = [
     "KIND_GK",
     "KIND_FF",
     "LOBE_KINDS",
+    "KIND_FLAGS",
+    "FIRST_FAMILY_KIND",
+    "COMPILED_KINDS",
+    "CompiledKind",
     "TABLE_KINDS",
     "TableKind",
 ]
@@ -45,29 +49,68 @@ __all__ = [
 _PACKERS: dict = {}
 
 
+class CompiledKind(NamedTuple):
+    """One kind of :class:`PackedPhase`: the one declaration the compiled core reads.
+
+    The core dispatches on :attr:`code` (a constant numba compiles in), and a kind that
+    :attr:`draws_lobe` draws a third uniform per sample, the lobe's; :data:`KIND_FLAGS`,
+    :data:`LOBE_KINDS` and the core's ``draws_lobe`` all come from here.
+    """
+
+    name: str
+    code: int
+    draws_lobe: bool
+    packs: str  # what ``real`` holds
+
+
+#: Every packed kind, by name. Codes below :data:`FIRST_FAMILY_KIND` are the core's own
+#: (its polar step handles them); from it on, the analytic families, whose compiled steps
+#: and dispatch live in :mod:`phasedb.phase.family_kernels`. A compiled family adds its row
+#: here, its step and dispatch line there, its class and packer in its own module and its
+#: entry in :data:`phasedb.phase.families.FAMILIES`.
+COMPILED_KINDS: Mapping[str, CompiledKind] = MappingProxyType({k.name: k for k in (
+    CompiledKind("isotropic", 0, False, "nothing (cos theta uniform in [-1, 1])"),
+    CompiledKind("hg", 1, False, "[g]"),
+    CompiledKind("two-term-hg", 2, True, "[g1, g2, u]: u HG(g1) + (1 - u) HG(g2)"),
+    CompiledKind("table-step", 3, False, "the published step table: theta = entry[floor(q T)]"),
+    CompiledKind("table-theta", 4, False, "a table read linearly in theta between nodes"),
+    CompiledKind("table-mu", 5, False, "a table read linearly in 1 - cos theta between nodes"),
+    CompiledKind("mhg", 6, True, "[beta, g]: (1 - beta) HG(g) + beta (3 / 4 pi) cos^2"),
+    CompiledKind("ihg", 7, True, "[beta, g]: (1 - beta) HG(g) + beta / (4 pi)"),
+    CompiledKind("gk", 8, False, "Gegenbauer's precomputed constants (phase.gegenbauer)"),
+    CompiledKind("ff", 9, False, "Fournier-Forand's constants and guide (phase.fournier_forand)"),
+)})
+
 #: Uniform on the sphere (``cos theta`` uniform in [-1, 1]).
-KIND_ISOTROPIC = 0
+KIND_ISOTROPIC = COMPILED_KINDS["isotropic"].code
 #: Henyey-Greenstein; ``real = [g]``.
-KIND_HG = 1
+KIND_HG = COMPILED_KINDS["hg"].code
 #: Two-term HG ``u p_g1 + (1 - u) p_g2``; ``real = [g1, g2, u]``.
-KIND_TWO_TERM_HG = 2
+KIND_TWO_TERM_HG = COMPILED_KINDS["two-term-hg"].code
 #: The published step table: ``theta = entry[floor(q T)]``.
-KIND_TABLE_STEP = 3
+KIND_TABLE_STEP = COMPILED_KINDS["table-step"].code
 #: A table read linearly in theta between nodes.
-KIND_TABLE_THETA = 4
+KIND_TABLE_THETA = COMPILED_KINDS["table-theta"].code
 #: A table read linearly in ``1 - cos theta`` between nodes.
-KIND_TABLE_MU = 5
+KIND_TABLE_MU = COMPILED_KINDS["table-mu"].code
 #: Modified HG ``(1 - beta) p_g + beta (3 / 4 pi) cos^2``; ``real = [beta, g]``.
-KIND_MHG = 6
+KIND_MHG = COMPILED_KINDS["mhg"].code
 #: Isotropic fraction plus HG ``(1 - beta) p_g + beta / (4 pi)``; ``real = [beta, g]``.
-KIND_IHG = 7
+KIND_IHG = COMPILED_KINDS["ihg"].code
 #: Gegenbauer kernel; ``real`` = its precomputed constants (:mod:`phasedb.phase.gegenbauer`).
-KIND_GK = 8
+KIND_GK = COMPILED_KINDS["gk"].code
 #: Fournier-Forand; ``real`` = constants and a guide of quantiles
 #: (:mod:`phasedb.phase.fournier_forand`).
-KIND_FF = 9
+KIND_FF = COMPILED_KINDS["ff"].code
+#: The first analytic family's code: every kind from here on is dispatched by
+#: :func:`phasedb.phase.family_kernels.family_scatter`.
+FIRST_FAMILY_KIND = KIND_MHG
 #: The kinds whose samples draw a third uniform, the lobe's (mixtures of two shapes).
-LOBE_KINDS = frozenset({KIND_TWO_TERM_HG, KIND_MHG, KIND_IHG})
+LOBE_KINDS = frozenset(k.code for k in COMPILED_KINDS.values() if k.draws_lobe)
+#: ``KIND_FLAGS[code]`` is 1 for a kind that draws the lobe's uniform (the core reads it,
+#: compiled in as a constant).
+_LOBES = {k.code: k.draws_lobe for k in COMPILED_KINDS.values()}
+KIND_FLAGS = np.array([int(_LOBES.get(c, False)) for c in range(max(_LOBES) + 1)], dtype=np.int64)
 
 
 class TableKind(NamedTuple):

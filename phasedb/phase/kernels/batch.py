@@ -15,8 +15,8 @@ import numpy as np
 from numba import njit, prange
 
 from ..packing import (
+    FIRST_FAMILY_KIND,
     KIND_HG,
-    KIND_MHG,
     KIND_TABLE_MU,
     KIND_TABLE_STEP,
     KIND_TABLE_THETA,
@@ -85,7 +85,7 @@ def polar_block(kind, real, index, u, m, omc, sn):  # pragma: no cover - compile
         for i in range(m):
             v = omc[i]
             sn[i] = math.sqrt(v * (2.0 - v))
-    elif kind >= KIND_MHG:  # the analytic families: their steps sample by sample
+    elif kind >= FIRST_FAMILY_KIND:  # the analytic families: their steps sample by sample
         xl = u[2] if u.shape[0] > 2 else u[0]
         for i in range(m):
             omc[i], sn[i] = sample_scatter(kind, real, index, xa[i], xl[i])

@@ -13,14 +13,12 @@ import math
 import numpy as np
 from numba import njit
 
-from ..family_kernels import cos2_scatter, ff_scatter, ff_theta, gk_scatter
+from ..family_kernels import family_scatter, family_theta
 from ..packing import (
-    KIND_FF,
-    KIND_GK,
+    FIRST_FAMILY_KIND,
+    KIND_FLAGS,
     KIND_HG,
-    KIND_IHG,
     KIND_ISOTROPIC,
-    KIND_MHG,
     KIND_TABLE_MU,
     KIND_TABLE_STEP,
     KIND_TWO_TERM_HG,
@@ -198,17 +196,12 @@ def sample_scatter(kind, real, index, xi_angle, xi_lobe):  # pragma: no cover - 
         if xi_lobe < real[2]:
             return _hg_scatter(real[0], q)
         return _hg_scatter(real[1], q)
-    # the analytic families (phasedb.phase.family_kernels): one line each
-    if kind == KIND_MHG or kind == KIND_IHG:  # real = [beta, g]: the shape if xi_lobe < beta
-        if xi_lobe >= real[0]:
+    # the analytic families (phasedb.phase.family_kernels dispatches them); a family that
+    # draws a lobe is HG with a second shape, real = [beta, g, ...]: the shape if xi_lobe < beta
+    if kind >= FIRST_FAMILY_KIND:
+        if KIND_FLAGS[kind] and xi_lobe >= real[0]:
             return _hg_scatter(real[1], q)
-        if kind == KIND_MHG:
-            return cos2_scatter(q)
-        return 2.0 * q, 2.0 * math.sqrt(q * (1.0 - q))
-    if kind == KIND_GK:
-        return gk_scatter(real, q)
-    if kind == KIND_FF:
-        return ff_scatter(real, q)
+        return family_scatter(kind, real, q)
     if kind == KIND_ISOTROPIC:
         return 2.0 * q, 2.0 * math.sqrt(q * (1.0 - q))
     if kind == KIND_TABLE_MU:
@@ -239,9 +232,11 @@ def polar_angle(kind, real, index, xi_angle, xi_lobe):  # pragma: no cover - com
         return hg_theta(real[0], xi_angle)
     if kind == KIND_TWO_TERM_HG:
         return hg_theta(real[0] if xi_lobe < real[2] else real[1], xi_angle)
-    if kind == KIND_FF:
-        return ff_theta(real, xi_angle)
-    if kind == KIND_ISOTROPIC or kind >= KIND_MHG:
+    if kind >= FIRST_FAMILY_KIND:
+        theta = family_theta(kind, real, xi_angle)
+        if theta >= 0.0:
+            return theta
+    if kind == KIND_ISOTROPIC or kind >= FIRST_FAMILY_KIND:
         v, s = sample_scatter(kind, real, index, xi_angle, xi_lobe)
         return math.atan2(s, 1.0 - v)
     return table_theta(kind, real, index, xi_angle)
@@ -249,6 +244,7 @@ def polar_angle(kind, real, index, xi_angle, xi_lobe):  # pragma: no cover - com
 
 @njit(cache=True, error_model="numpy", nogil=True)
 def draws_lobe(kind):  # pragma: no cover - compiled
-    """Whether a sample of ``kind`` draws the lobe's uniform (the compiled twin of
-    :data:`phasedb.phase.packing.LOBE_KINDS`; tests/test_families.py checks they agree)."""
-    return kind == KIND_TWO_TERM_HG or kind == KIND_MHG or kind == KIND_IHG
+    """Whether a sample of ``kind`` draws the lobe's uniform (read from
+    :data:`phasedb.phase.packing.KIND_FLAGS`, compiled in; tests/test_families.py checks it
+    against :data:`~phasedb.phase.packing.LOBE_KINDS`)."""
+    return KIND_FLAGS[kind] != 0
