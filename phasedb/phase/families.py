@@ -6,9 +6,11 @@ every trial is a valid distribution) and the fit's starting points. Everything t
 families by name reads this registry and nothing else: the transport's phase strings
 (``"gk:ALPHA,G"`` is the entry ``"gk"`` with its parameters in order, see
 :func:`phase_syntax`), the fits (:func:`phasedb.phase.fit.fit_family`), ``phasedb fit
---family`` and the report. Adding a family is its module (its class, with its packer and its
-compiled polar step in :mod:`phasedb.phase.family_kernels` for the transport) and one entry
-here; :mod:`phasedb.spectral.mie_suspension` registers ``"mie"`` from the layer above
+--family`` and the report. Adding a family is its module (its class and its packer) and one
+entry here; a family with a compiled step of its own also adds its row (code, lobe flag) to
+:data:`phasedb.phase.packing.COMPILED_KINDS` and its step with its dispatch line to
+:mod:`phasedb.phase.family_kernels` (numba dispatches only over codes compiled in as
+constants, from files the core watches); :mod:`phasedb.spectral.mie_suspension` registers ``"mie"`` from the layer above
 (:func:`register_family`), as its Mie code lives there.
 """
 
