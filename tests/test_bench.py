@@ -11,8 +11,8 @@ import math
 
 import pytest
 
-from phasedb.errors import ParameterError
-from phasedb.validation import bench
+from phasedb.foundation.errors import ParameterError
+from phasedb import bench
 
 
 @pytest.fixture(scope="module")

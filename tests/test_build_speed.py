@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from phasedb.errors import DataFileError, ParameterError
+from phasedb.foundation.errors import DataFileError, ParameterError
 from phasedb.measured import loader
 from phasedb.measured.loader import parse_csv
 from phasedb.measured.profile import Profile
@@ -319,7 +319,7 @@ def test_resolution_counts_the_value_cells_only(monkeypatch):
 
 
 def test_a_file_of_many_blocks(monkeypatch):
-    from phasedb.validation.bench import synthetic_csv
+    from phasedb.bench import synthetic_csv
     import tempfile
     from pathlib import Path
 
@@ -625,7 +625,7 @@ def test_a_build_from_blocks_writes_the_file_a_row_by_row_build_writes(tmp_path,
     from phasedb.database import db as db_module
     from phasedb.measured.loader import load_csv
     from phasedb.measured.profile import ProfileTable
-    from phasedb.validation.bench import synthetic_csv
+    from phasedb.bench import synthetic_csv
 
     def via_profiles(path, **kw):
         (table,) = ProfileTable.of_profiles(load_csv(path, **kw))

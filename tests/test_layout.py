@@ -20,7 +20,7 @@ ROOT = Path(phasedb.__file__).resolve().parent
 
 #: Layer of each top-level part of the package (lower numbers lie below).
 LAYERS = {
-    "errors": 0, "jsonable": 0, "numerics": 0, "geometry": 0, "cluster": 0,
+    "foundation": 0,
     "measured": 1,
     "phase": 2,
     "spectral": 3,
@@ -29,9 +29,10 @@ LAYERS = {
     "export": 6, "transport": 6, "mitsuba": 6,
     "deconvolve": 6.5,  # inverts the transport: above it, below the validation that uses it
     "validation": 7,
+    "bench": 7.5,  # times every layer side by side; only the CLI imports it
     "cli": 8,
 }
-FOUNDATION = {"errors", "jsonable", "numerics", "geometry", "cluster"}
+FOUNDATION = {"foundation"}
 
 
 def _modules():
@@ -76,13 +77,13 @@ def _part(mod: str) -> str:
 MODULES = _modules()
 
 
-def test_the_top_level_holds_subpackages_and_a_few_small_shared_modules():
+def test_the_top_level_holds_subpackages_the_benchmarks_and_the_cli():
     top = {m.name for m in pkgutil.iter_modules(phasedb.__path__)}
     assert top <= set(LAYERS), f"top-level parts without a layer: {sorted(top - set(LAYERS))}"
     assert {"measured", "phase", "spectral", "database", "scene", "export", "validation"} <= top
     for m in pkgutil.iter_modules(phasedb.__path__):
         if not m.ispkg:
-            assert m.name in FOUNDATION | {"cli"}, m.name
+            assert m.name in {"bench", "cli"}, m.name
 
 
 def test_every_subpackage_says_what_lives_there():
@@ -164,3 +165,17 @@ def test_numba_is_required_and_described_as_required():
     assert not any(d.startswith("numba") for e in proj["optional-dependencies"].values() for d in e)
     assert "A required dependency" in text
     assert "falls back to numpy" not in text
+
+
+def test_the_installed_package_imports_no_test_only_library():
+    """mpmath and hypothesis serve the tests (tests/support/); no module of the package imports
+    them, not even inside a function."""
+    for name, path in MODULES + [("phasedb", ROOT / "__init__.py")]:
+        tree = ast.parse(path.read_text(), filename=str(path))
+        for node in ast.walk(tree):
+            mods = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                    else [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level
+                    else [])
+            for mod in mods:
+                assert mod.split(".")[0] not in ("mpmath", "hypothesis"), (
+                    f"{path}:{node.lineno} imports {mod}")

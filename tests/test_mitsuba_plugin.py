@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from phasedb.errors import MissingDependencyError, ParameterError, WavelengthError
+from phasedb.foundation.errors import MissingDependencyError, ParameterError, WavelengthError
 from phasedb.mitsuba.tables import blended_table, bracket_wavelength, plugin_tables
 from phasedb.scene.build import build_tables
 from phasedb.scene.scene import Scene
@@ -389,7 +389,7 @@ def test_phantom_renders_and_bench_rows_take_the_guard(monkeypatch, capsys):
     LLVM below 16 means scalar (or no rows), one line, never a kernel compiled."""
     pytest.importorskip("mitsuba")
     from phasedb.mitsuba import variants
-    from phasedb.validation import bench
+    from phasedb import bench
     from phasedb.validation.phantom import render as rmod
 
     monkeypatch.setattr(variants, "llvm_version", lambda: (15, 0, 6))

@@ -22,13 +22,13 @@ from scipy.interpolate import BSpline
 from phasedb import PhaseDB
 from phasedb.cli import main
 from phasedb.database.build import model_params
-from phasedb.errors import DatabaseError
+from phasedb.foundation.errors import DatabaseError
 from phasedb.measured import score_spline
 from phasedb.measured.sealed import seal
 from phasedb.measured.store import LAYOUT_VERSION, read_database
 from phasedb.spectral import smooth_scores
 from phasedb.spectral.pca import SpectralPCA
-from phasedb.validation.bench import synthetic_csv
+from phasedb.bench import synthetic_csv
 
 GOLDEN = Path(__file__).parent / "data" / "golden"
 MODEL = "tissues/gamma/models/spectral"

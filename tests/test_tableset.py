@@ -13,11 +13,11 @@ from hypothesis import strategies as st
 
 from phasedb import load_tables
 from phasedb.cli import main
-from phasedb.errors import DatabaseError, ParameterError, WavelengthError
+from phasedb.foundation.errors import DatabaseError, ParameterError, WavelengthError
 from phasedb.measured.sealed import seal
 from phasedb.scene.scene import Scene
 from phasedb.phase.table import LookupTable
-from phasedb.scene.accuracy import table_bin_error_pct
+from phasedb.scene.table_accuracy import table_bin_error_pct
 from phasedb.scene.build import build_tables
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "skin_slab.toml"
@@ -293,7 +293,7 @@ def test_example_scene_cli_summary_matches_file(tmp_path, capsys):
 
 
 def test_bench_section_runs():
-    from phasedb.validation import bench
+    from phasedb import bench
 
     text, res = bench.run(["scene"], quick=True)
     cases = res["scene"]["cases"]
@@ -306,7 +306,7 @@ def test_large_calls_run_the_compiled_core_with_the_numpy_bits(built):
     numpy path's bit for bit; its directions follow from its own stream of uniforms."""
     from phasedb.phase import kernels as K
     from phasedb.phase.compiled import COMPILED_MIN_SAMPLES, numpy_only
-    from phasedb.geometry import scatter_directions
+    from phasedb.foundation.geometry import scatter_directions
     from phasedb.phase.packing import stream_key
 
     n = COMPILED_MIN_SAMPLES + 77

@@ -9,7 +9,7 @@ The format is the one of ``data/bruls_vanderleun_1984.csv``::
 Column headers after the first two are the bins' upper edges in degrees (strictly
 increasing in (0, 180]); cells are the cumulative percentage of transmitted radiation within
 each edge, normalised to 100 at the last one. Every value is checked; the first problem found
-raises a :class:`~phasedb.errors.DataFileError` naming the file, the line, the column and
+raises a :class:`~phasedb.foundation.errors.DataFileError` naming the file, the line, the column and
 the way out. Parsing is pure: the caller gives the text (:func:`parse_csv`) or the path
 (:func:`load_csv`). :func:`load_csv_table` and :func:`parse_csv_table` give the same profiles
 as one :class:`~phasedb.measured.profile.ProfileTable` of arrays (what a build reads: no
@@ -35,8 +35,8 @@ from pathlib import Path
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from ..errors import DataFileError
-from ..numerics import parse_number
+from ..foundation.errors import DataFileError
+from ..foundation.numerics import parse_number
 from .inputs import read_input
 from .profile import Profile, ProfileTable
 

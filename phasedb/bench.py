@@ -15,6 +15,8 @@ from typing import Callable
 
 import numpy as np
 
+from .validation.timing import best_time_s, best_times_s, throughput_per_s
+
 __all__ = ["BENCHMARKS", "benchmark", "best_time_s", "best_times_s", "throughput_per_s", "run",
            "machine_load", "verdict"]
 
@@ -30,43 +32,6 @@ def benchmark(name: str):
         return fn
 
     return deco
-
-
-def best_time_s(fn: Callable[[], object], *, repeat: int = 5, number: int = 1) -> float:
-    """Best wall time in seconds of ``number`` calls of ``fn``, over ``repeat`` rounds.
-
-    The minimum is the least noisy estimate of the cost on a shared machine.
-    """
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / number)
-    return float(best)
-
-
-def best_times_s(fns: dict, *, repeat: int = 7, self_timed=()) -> dict:
-    """Best wall time in seconds of each callable, measured in interleaved rounds.
-
-    Every round runs each function once, in turn, so a burst of load from elsewhere on the
-    machine slows all of them alike and their ratios stay meaningful; and each finds the
-    caches as the others left them. The callables named in ``self_timed`` return their own
-    time (a peer that must prepare its inputs outside the clock).
-    """
-    best = {k: np.inf for k in fns}
-    for _ in range(repeat):
-        for k, fn in fns.items():
-            t0 = time.perf_counter()
-            got = fn()
-            elapsed = got if k in self_timed else time.perf_counter() - t0
-            best[k] = min(best[k], elapsed)
-    return {k: float(v) for k, v in best.items()}
-
-
-def throughput_per_s(fn: Callable[[], object], n_items: int, **kw) -> float:
-    """Items per second of ``fn``, which processes ``n_items`` per call."""
-    return n_items / best_time_s(fn, **kw)
 
 
 def machine_load() -> dict:
@@ -105,7 +70,7 @@ def run(names=None, *, quick: bool = False):
 
     ``results`` also holds ``machine``: the cores and load averages at the start and the end.
     """
-    from ..errors import unknown_name_error
+    from .foundation.errors import unknown_name_error
 
     names = list(BENCHMARKS) if not names else list(names)
     for n in names:
@@ -128,8 +93,8 @@ def run(names=None, *, quick: bool = False):
 @benchmark("hg")
 def _bench_hg(quick: bool):
     """HG sampling throughput vs numpy's uniform generator; textbook vs exact accuracy."""
-    from ..phase.hg import HenyeyGreenstein
-    from .accuracy import hg_accuracy, textbook_hg_cos
+    from .phase.hg import HenyeyGreenstein
+    from .validation.hg_accuracy import hg_accuracy, textbook_hg_cos
 
     n = 100_000 if quick else 2_000_000
     repeat = 3 if quick else 7
@@ -161,16 +126,10 @@ def _bench_hg(quick: bool):
     for k, v in speed.items():
         lines.append(f"  {k:32} {v['time_ratio']:10.2f} {v['samples_per_s'] / 1e6:11.1f}")
     results = {"n": n, "g": g, "speed": speed}
-    try:
-        import mpmath  # noqa: F401
-    except ImportError:
-        lines.append("accuracy: skipped (mpmath is not installed)")
-        results["accuracy"] = None
-        return "\n".join(lines), results
     acc = hg_accuracy(30 if quick else 600)
     lines += [
         "",
-        f"accuracy vs a 50-digit mpmath reference, largest error over {acc[0]['n_q']} q in "
+        f"accuracy vs a 50-digit reference, largest error over {acc[0]['n_q']} q in "
         "[0, 1] (both ends on log scales)",
         "  theta in ulps of theta (textbook: arccos of its cosine, NaN excluded and counted);",
         "  cos in ulps of max(|cos|, 1/2) (a cosine near 0 is only conditioned absolutely)",
@@ -191,10 +150,10 @@ def _bench_hg(quick: bool):
 @benchmark("table")
 def _bench_table(quick: bool):
     """Table sampling throughput vs the uniforms alone and vs HG; bytes per table."""
-    from ..database.db import PhaseDB
-    from ..phase.hg import HenyeyGreenstein
-    from ..phase.fit import fit_hg
-    from ..phase.table import DEFAULT_METHOD, TABLE_METHODS, LookupTable, compiled_affine, numpy_only
+    from .database.db import PhaseDB
+    from .phase.hg import HenyeyGreenstein
+    from .phase.fit import fit_hg
+    from .phase.table import DEFAULT_METHOD, TABLE_METHODS, LookupTable, compiled_affine, numpy_only
 
     db = PhaseDB.open()
     prof = db.profile("stratum_corneum", 546)
@@ -258,7 +217,7 @@ def _bench_spectral(quick: bool):
     ``SpectralPCA.predict``, and 10^4 wavelengths in one vectorised ``predict`` call, as
     ratios against linear interpolation of the raw cumulative for the same wavelengths.
     """
-    from ..database.db import PhaseDB
+    from .database.db import PhaseDB
 
     db = PhaseDB.open()
     rows, res = [], {"tissues": {}}
@@ -330,8 +289,8 @@ extrapolate = "clamp"
 @benchmark("scene")
 def _bench_scene(quick: bool):
     """Sampling a table set for photons of mixed materials and wavelengths, vs rng.random."""
-    from ..scene.scene import Scene
-    from ..scene.build import build_tables
+    from .scene.scene import Scene
+    from .scene.build import build_tables
 
     n = 100_000 if quick else 1_000_000
     repeat = 3 if quick else 5
@@ -393,7 +352,7 @@ TRANSPORT_STACKS = (
 def _bench_grid():
     """MCML's grid of its sample input (dz = dr = 0.01 cm, nz 40, nr 50, na 1), in mm: both
     programs score every MCML tally on it (MCML always does)."""
-    from ..transport import Grid
+    from .transport import Grid
 
     return Grid(dz_mm=0.1, nz=40, dr_mm=0.1, nr=50, na=1)
 
@@ -428,7 +387,7 @@ def _bench_transport(quick: bool):
 
     import numba
 
-    from ..transport import Layer, Sample, run
+    from .transport import Layer, Sample, run
 
     mcml = os.environ.get("PHASEDB_MCML")
     cores = int(numba.config.NUMBA_NUM_THREADS)
@@ -490,7 +449,7 @@ def synthetic_csv(path, n_profiles: int, *, tissue: str = "synthetic", n_tissues
     0.001 %: a dense, smooth spectrum, like a Mie-generated one. One tissue is named
     ``tissue``; several are ``tissue`` followed by their number.
     """
-    from ..phase.hg import HenyeyGreenstein
+    from .phase.hg import HenyeyGreenstein
 
     edges = np.arange(2.5, 63.0, 5.0)
     lines = ["# synthetic spectrum for phasedb bench (HG truncated at 62.5 deg)",
@@ -662,9 +621,9 @@ def _bench_storage(quick: bool):
     headers against the scores as an array."""
     import tempfile
 
-    from ..database.db import PhaseDB, default_database_path
-    from ..spectral.phantoms import mie_dataset
-    from ..validation.compression import FULL_GRID, QUICK_GRID
+    from .database.db import PhaseDB, default_database_path
+    from .spectral.mie_datasets import mie_dataset
+    from .validation.compression import FULL_GRID, QUICK_GRID
 
     grids = {"intralipid": QUICK_GRID if quick else FULL_GRID,
              "beads": {"step_nm": 50.0, "bin_deg": 10.0} if quick else {"step_nm": 2.0, "bin_deg": 1.0}}
@@ -736,8 +695,8 @@ def _mid_gap_errors_pct(db, tissue: str, dense_path, grid: dict, cache) -> dict:
     """
     import h5py
 
-    from ..spectral.pca import SpectralPCA
-    from ..spectral.phantoms import mie_dataset
+    from .spectral.pca import SpectralPCA
+    from .spectral.mie_datasets import mie_dataset
 
     model = db.spectral_model(tissue)
     w = model.wavelengths_nm_
@@ -804,7 +763,7 @@ def _mitsuba_llvm():
         import mitsuba as mi
     except ImportError:
         return None, "Mitsuba 3 is not installed (pip install mitsuba)"
-    from ..mitsuba.variants import llvm_ready
+    from .mitsuba.variants import llvm_ready
 
     ok, why = llvm_ready()
     if not ok:  # checked before any kernel: LLVM 14 or 15 would abort the process there
@@ -848,13 +807,13 @@ def _mitsuba_samplers(mi, dr, n: int, table_values):
 @benchmark("peers")
 def _bench_peers(quick: bool):
     """Directions at renderer speed: phasedb's compiled core against Mitsuba 3 (llvm)."""
-    from ..database.db import PhaseDB
-    from ..phase import kernels as K
-    from ..phase.compiled import compiled_core
-    from ..phase.hg import HenyeyGreenstein
-    from ..phase.table import LookupTable
-    from ..scene.build import build_tables
-    from ..scene.scene import Scene
+    from .database.db import PhaseDB
+    from .phase import kernels as K
+    from .phase.compiled import compiled_core
+    from .phase.hg import HenyeyGreenstein
+    from .phase.table import LookupTable
+    from .scene.build import build_tables
+    from .scene.scene import Scene
 
     n = 200_000 if quick else 4_000_000
     repeat = 3 if quick else 5
@@ -1100,14 +1059,14 @@ def _mitsuba_scalar_rows(mi, phases: dict, n: int, spectral_nm=None):
 @benchmark("mitsuba")
 def _bench_mitsuba(quick: bool):
     """The "phasedb" Mitsuba phase function against tabphase and hg, and a render with it."""
-    from ..database.db import PhaseDB
-    from ..export.formats import export_profile
-    from ..export.mitsuba import write_mitsuba
-    from ..mitsuba.plugin import register
-    from ..mitsuba.variants import import_mitsuba, llvm_ready
-    from ..phase.fit import fit_hg
-    from .phantom import render as rmod
-    from .phantom.spectral import BANDS_NM, skin_tables
+    from .database.db import PhaseDB
+    from .export.formats import export_profile
+    from .export.mitsuba import write_mitsuba
+    from .mitsuba.plugin import register
+    from .mitsuba.variants import import_mitsuba, llvm_ready
+    from .phase.fit import fit_hg
+    from .validation.phantom import render as rmod
+    from .validation.phantom.spectral import BANDS_NM, skin_tables
 
     try:
         mi, dr = import_mitsuba()
@@ -1219,8 +1178,8 @@ def _bench_mitsuba(quick: bool):
 
 def build_mono_tables(db):
     """The render test's table set: epidermis at 436 nm, ``"linear-mu"`` (tabphase's model)."""
-    from ..scene.build import build_tables
-    from ..scene.scene import Scene
+    from .scene.build import build_tables
+    from .scene.scene import Scene
 
     text = ('wavelengths = [436.0]\naccuracy = { cdf_error = 1e-3 }\n'
             '[tables]\nmethod = "linear-mu"\n[[materials]]\nname = "epidermis"\n'
