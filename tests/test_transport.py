@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from phasedb.phase.hg import HenyeyGreenstein, TwoTermHG
@@ -320,6 +320,7 @@ def test_glass_on_top_folds_its_reflections_into_the_specular_part():
 
 
 @settings(max_examples=25, deadline=None)
+@example(albedo=0.125, tau=13.0, g=1.0, n=1.0, n_out=1.0, inc=0.0)
 @given(albedo=st.floats(0.0, 1.0), tau=st.floats(1e-3, 20.0), g=st.floats(-1.0, 1.0),
        n=st.floats(1.0, 2.0), n_out=st.floats(1.0, 1.6), inc=st.floats(0.0, 89.0))
 def test_energy_balance_holds_for_any_slab(albedo, tau, g, n, n_out, inc):
@@ -328,8 +329,12 @@ def test_energy_balance_holds_for_any_slab(albedo, tau, g, n, n_out, inc):
     res = run(s, photons=300, seed=1, threads=1)
     assert abs(res.energy_residual()[0]) < 1e-12
     d = res.to_dict()
+    # Russian roulette is unbiased, not conserving: a run's tallies may exceed the launched
+    # weight by the weight roulette added to its survivors (g = 1, tau = 13 gave 1 + 2.4e-6)
+    lay = res.layout()
+    gain = float(res.rows[0].sum(axis=0)[lay["roulette_gain"]][0]) / res.photons
     for key in ("diffuse_reflectance", "transmittance", "absorbed", "unscattered_transmittance"):
-        assert 0.0 <= d[key] <= 1.0 + 1e-12
+        assert 0.0 <= d[key] <= 1.0 + gain + 1e-12
 
 
 def test_a_pure_absorber_transmits_exp_minus_tau_unscattered():
