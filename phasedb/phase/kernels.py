@@ -1060,20 +1060,92 @@ def _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, 
     return ok
 
 
+@njit(cache=True, error_model="numpy", nogil=True, boundscheck=False)
+def _tableset_cells_block(real, cell_at, grid, cell_k, cell_q, top, wl, uniform, w0, step,
+                          nearest, mode, clamp, m, w, first, q, out, count, rows,
+                          weight):  # pragma: no cover - compiled
+    """:func:`_tableset_theta_block` for angle tables whose cells all split exactly: the
+    same intervals, the same arithmetic, the same bits, with one load less per step.
+
+    ``cell_k`` (cells,), uint64, holds each cell's interval as its offset in ``real`` (of
+    ``q_j``; the interval's ``(q_j, n_j, s_j)`` follow), so a look-up is: the row's cell
+    ``cell_at[a] + floor(q grid[a])``, the interval ``cell_k + 3 (q >= cell_q)``, the
+    read-out, clamped to the row's ``top`` (its ``theta_max``, ``real[ro]``). ``rows``
+    (BLOCK) uint64 and ``weight`` (BLOCK) float64 are scratch.
+
+    One loop per photon after the rows: scalar on purpose. Vectorised, the loads become
+    AVX-512 gathers, which took 7.2 ns per photon for the two look-ups against 4.1 ns for
+    scalar loads (AMD EPYC, one thread, the bench's skin set); the guard on the offset,
+    never taken for a well-formed set, is the loop exit that keeps LLVM from vectorising it
+    (numba has no per-loop switch) and refuses a damaged packing instead of reading past
+    ``real``.
+    """
+    ok = _tableset_rows(wl, uniform, w0, step, nearest, mode, clamp, m, w, first, count, rows,
+                        weight)
+    three = _U3
+    end = np.uint64(real.size - 2)  # the last q_j whose (n_j, s_j) follow
+    if mode == 1 or wl.size == 1:
+        # Every photon at one table (weight 0 or 1: the nearer row): one look-up, the bits of
+        # ta (1 - t) + tb t at t = 0 or 1.
+        for i in range(count):
+            x = q[i]
+            a = rows[i] + np.uint64(np.int64(weight[i]))
+            c = cell_at[a] + np.uint64(np.int64(x * grid[a]))
+            k = cell_k[c] + three * np.uint64(x >= cell_q[c])
+            if k >= end:
+                return False
+            out[i] = min(real[k + _U1] + (x - real[k]) * real[k + _U2], top[a])
+        return ok
+    for i in range(count):
+        x = q[i]
+        a = rows[i]
+        b = a + _U1
+        ca = cell_at[a] + np.uint64(np.int64(x * grid[a]))
+        cb = cell_at[b] + np.uint64(np.int64(x * grid[b]))
+        ka = cell_k[ca] + three * np.uint64(x >= cell_q[ca])
+        kb = cell_k[cb] + three * np.uint64(x >= cell_q[cb])
+        if max(ka, kb) >= end:
+            return False
+        ta = min(real[ka + _U1] + (x - real[ka]) * real[ka + _U2], top[a])
+        tb = min(real[kb + _U1] + (x - real[kb]) * real[kb + _U2], top[b])
+        t = weight[i]
+        out[i] = ta * (1.0 - t) + tb * t  # exactly ta at t = 0, tb at t = 1
+    return ok
+
+
+@njit(cache=True, error_model="numpy", nogil=True, boundscheck=False)
+def _tableset_angles(kind, real, head, grid, index, cell_j, cell_q, exact, cell_k, top, wl,
+                     uniform, w0, step, nearest, mode, clamp, m, w, first, q, out, count,
+                     scratch, weight):  # pragma: no cover - compiled
+    """Angles of photons ``first .. first + count - 1`` at ``q[0 .. count - 1]`` into
+    ``out``: :func:`_tableset_cells_block` where every cell splits exactly (angle tables),
+    else :func:`_tableset_theta_block` (step and ``1 - cos`` tables, the rare walk)."""
+    if kind == KIND_TABLE_THETA and exact:
+        return _tableset_cells_block(real, head[:, 2], grid, cell_k, cell_q, top, wl, uniform,
+                                     w0, step, nearest, mode, clamp, m, w, first, q, out,
+                                     count, scratch[0], weight)
+    return _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, wl,
+                                 uniform, w0, step, nearest, mode, clamp, m, w, first, q, out,
+                                 count, scratch, weight)
+
+
 # The drivers return whether every photon was valid (see _tableset_rows): the caller then
-# refuses the call with the error of the numpy checks.
+# refuses the call with the error of the numpy checks. Their table arguments, in order:
+# ``kind, real, head, grid, index, cell_j, cell_q, exact, cell_k, top`` (see
+# _tableset_theta_block and _tableset_cells_block), then the wavelengths ``wl, uniform,
+# w0, step``, the modes ``nearest, mode, clamp``: TableSet._compiled_args.
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
-def tableset_theta(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uniform, w0, step,
-                   nearest, mode, clamp, m, w, q, out):  # pragma: no cover - compiled
+def tableset_theta(kind, real, head, grid, index, cell_j, cell_q, exact, cell_k, top, wl,
+                   uniform, w0, step, nearest, mode, clamp, m, w, q,
+                   out):  # pragma: no cover - compiled
     """Polar angles of photons (materials ``m``, wavelengths ``w``) at probabilities ``q``.
 
-    ``head``, ``grid``, ``index``, ``cell_j``, ``cell_q``, ``exact``: the packed tables and
-    their split cells (:func:`_tableset_theta_block`); ``clamp``: wavelengths outside the
-    built range are valid (read at the end tables). A NaN in ``q`` gives NaN; any other
-    ``q`` outside [0, 1] makes the call invalid (read as 0, so nothing is read out of
-    bounds).
+    ``head`` .. ``top``: the packed tables and their split cells (:func:`_tableset_angles`);
+    ``clamp``: wavelengths outside the built range are valid (read at the end tables). A NaN
+    in ``q`` gives NaN; any other ``q`` outside [0, 1] makes the call invalid (read as 0, so
+    nothing is read out of bounds).
     """
     n = q.size
     nc = (n + CHUNK - 1) // CHUNK
@@ -1091,10 +1163,10 @@ def tableset_theta(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uni
                 inside = (x >= 0.0) & (x <= 1.0)
                 bad += not (inside | (x != x))
                 qs[i] = x if inside else 0.0
-            if bad or not _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q,
-                                                exact, wl, uniform, w0, step, nearest, mode,
-                                                clamp, m, w, b0, qs, out[b0:b0 + cnt], cnt,
-                                                scratch, weight):
+            if bad or not _tableset_angles(kind, real, head, grid, index, cell_j, cell_q, exact,
+                                           cell_k, top, wl, uniform, w0, step, nearest, mode,
+                                           clamp, m, w, b0, qs, out[b0:b0 + cnt], cnt, scratch,
+                                           weight):
                 valid[c] = False
             for i in range(cnt):
                 if q[b0 + i] != q[b0 + i]:
@@ -1103,8 +1175,9 @@ def tableset_theta(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uni
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
-def tableset_sample(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uniform, w0,
-                    step, nearest, mode, clamp, m, w, key, out):  # pragma: no cover - compiled
+def tableset_sample(kind, real, head, grid, index, cell_j, cell_q, exact, cell_k, top, wl,
+                    uniform, w0, step, nearest, mode, clamp, m, w, key,
+                    out):  # pragma: no cover - compiled
     """:func:`tableset_theta` at uniforms the kernel draws: one per photon, the stream of
     :func:`stream_uniforms` with one uniform per sample."""
     n = out.size
@@ -1118,16 +1191,16 @@ def tableset_sample(kind, real, head, grid, index, cell_j, cell_q, exact, wl, un
         for b0 in range(a, min(n, a + CHUNK), BLOCK):
             cnt = min(BLOCK, n - b0)
             _fill_uniforms(key, b0, u, cnt, 1)
-            if not _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact,
-                                         wl, uniform, w0, step, nearest, mode, clamp, m, w, b0,
-                                         u[0], out[b0:b0 + cnt], cnt, scratch, weight):
+            if not _tableset_angles(kind, real, head, grid, index, cell_j, cell_q, exact, cell_k,
+                                    top, wl, uniform, w0, step, nearest, mode, clamp, m, w, b0,
+                                    u[0], out[b0:b0 + cnt], cnt, scratch, weight):
                 valid[c] = False
     return valid.all()
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
-def tableset_directions(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uniform, w0,
-                        step, nearest, mode, clamp, m, w, incident, key,
+def tableset_directions(kind, real, head, grid, index, cell_j, cell_q, exact, cell_k, top, wl,
+                        uniform, w0, step, nearest, mode, clamp, m, w, incident, key,
                         out):  # pragma: no cover - compiled
     """Scattered directions of photons (materials ``m``, wavelengths ``w``), uniforms drawn
     in the kernel (the streams of :func:`directions_fused`: angle, azimuth)."""
@@ -1145,9 +1218,9 @@ def tableset_directions(kind, real, head, grid, index, cell_j, cell_q, exact, wl
         for b0 in range(a, min(n, a + CHUNK), BLOCK):
             mm = min(BLOCK, n - b0)
             _fill_uniforms(key, b0, u, mm, 2)
-            if not _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact,
-                                         wl, uniform, w0, step, nearest, mode, clamp, m, w, b0,
-                                         u[0], sn, mm, scratch, weight):
+            if not _tableset_angles(kind, real, head, grid, index, cell_j, cell_q, exact, cell_k,
+                                    top, wl, uniform, w0, step, nearest, mode, clamp, m, w, b0,
+                                    u[0], sn, mm, scratch, weight):
                 valid[c] = False
             for i in range(mm):
                 t, cc = half_angle_sin_cos(sn[i])
@@ -1158,8 +1231,8 @@ def tableset_directions(kind, real, head, grid, index, cell_j, cell_q, exact, wl
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
-def tableset_directions32(kind, real, head, grid, index, cell_j, cell_q, exact, wl, uniform,
-                          w0, step, nearest, mode, clamp, m, w, incident, key,
+def tableset_directions32(kind, real, head, grid, index, cell_j, cell_q, exact, cell_k, top, wl,
+                          uniform, w0, step, nearest, mode, clamp, m, w, incident, key,
                           out):  # pragma: no cover - compiled
     """:func:`tableset_directions` into a float32 ``out``: the angle in double, the half
     angle's sine and cosine, the azimuth and the rotation in float32."""
@@ -1178,9 +1251,9 @@ def tableset_directions32(kind, real, head, grid, index, cell_j, cell_q, exact, 
         for b0 in range(a, min(n, a + CHUNK), BLOCK):
             mm = min(BLOCK, n - b0)
             _fill_uniforms(key, b0, u, mm, 2)
-            if not _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact,
-                                         wl, uniform, w0, step, nearest, mode, clamp, m, w, b0,
-                                         u[0], theta, mm, scratch, weight):
+            if not _tableset_angles(kind, real, head, grid, index, cell_j, cell_q, exact, cell_k,
+                                    top, wl, uniform, w0, step, nearest, mode, clamp, m, w, b0,
+                                    u[0], theta, mm, scratch, weight):
                 valid[c] = False
             for i in range(mm):
                 t, cc = half_angle_sin_cos32(theta[i])

@@ -223,6 +223,13 @@ class TableSet:
         self._cell_q = np.concatenate(cells_q) if cells_q else np.zeros(1)
         # Unsigned: the core's indices then need no negative-index wrap-around.
         self._head = np.stack([ro, io, cell_at], axis=1).astype(np.uint64)
+        # The same cells with each interval as its offset in real (of q_j), and each row's
+        # theta_max as its own array: the core's look-up then reads no row header but the
+        # cell's (phasedb.phase.kernels._tableset_cells_block).
+        row_of_cell = np.repeat(np.arange(len(cells_j)), [c.size for c in cells_j])
+        self._cell_k = (ro[row_of_cell] + 1 + 3 * self._cell_j[:row_of_cell.size].astype(np.int64)
+                        ).astype(np.uint64) if cells_j else np.zeros(1, np.uint64)
+        self._top = self._real[ro].astype(np.float64)
         self._grid = n_cells.astype(np.float64)
         self._K = self._index[io].astype(np.float64)  # intervals per row
         self._G = self._index[io + 1]
@@ -442,7 +449,8 @@ class TableSet:
         if mode == 0 and (self._all_nearest or not self._any_nearest):
             mode = 1 if self._all_nearest else 2
         return (self._kind_code, self._real, self._head, self._grid, self._index, self._cell_j,
-                self._cell_q, self._cells_exact, self.wavelengths_nm, self._uniform_step,
+                self._cell_q, self._cells_exact, self._cell_k, self._top,
+                self.wavelengths_nm, self._uniform_step,
                 float(self.wavelengths_nm[0]), self._step, self._nearest, mode,
                 extrapolate == "clamp")
 

@@ -723,6 +723,18 @@ def _mitsuba_samplers(mi, dr, n: int, table_values):
     return _mitsuba_phase_rows(mi, dr, phases, n, seed=7)
 
 
+def _one_thread(fn):
+    """``fn()`` with the compiled core on one thread (the thread count restored after)."""
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        return fn()
+    finally:
+        numba.set_num_threads(before)
+
+
 @benchmark("peers")
 def _bench_peers(quick: bool):
     """Directions at renderer speed: phasedb's compiled core against Mitsuba 3 (llvm)."""
@@ -788,6 +800,12 @@ def _bench_peers(quick: bool):
             inc, n, rng=rng, dtype=np.float32),
         "one table of the set, theta (LookupTable.sample)": lambda: own.sample(n, rng=rng),
         "table set theta, mixed (sample)": lambda: ts.sample(mat, wl, rng=rng),
+        # On one thread, as LookupTable.sample runs (numpy's generator, then the look-up):
+        # the per-core cost, whatever the other core is doing.
+        "table set theta, mixed, one thread (sample)": lambda: _one_thread(
+            lambda: ts.sample(mat, wl, rng=rng)),
+        "table set theta, mixed, nearest (one table per photon)": lambda: ts.sample(
+            mat, wl, rng=rng, between="nearest"),
         "table set theta, mixed, given uniforms (ppf)": lambda: ts.ppf(q, mat, wl),
         "table set directions, mixed": lambda: ts.directions(inc, mat, wl, rng=rng),
         "table set directions, mixed, float32, reused out=": lambda: ts.directions(
@@ -858,6 +876,11 @@ def _bench_peers(quick: bool):
         "tableset_theta_vs_its_own_table_theta":
             rate["table set theta, mixed (sample)"]
             / rate["one table of the set, theta (LookupTable.sample)"],
+        "tableset_theta_one_thread_vs_table_theta":
+            rate["table set theta, mixed, one thread (sample)"] / rate["table theta (sample)"],
+        "tableset_theta_nearest_vs_table_theta":
+            rate["table set theta, mixed, nearest (one table per photon)"]
+            / rate["table theta (sample)"],
     }
     import numba
 
