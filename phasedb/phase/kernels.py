@@ -922,6 +922,19 @@ def theta_inplace(kind, real, index, q):  # pragma: no cover - compiled
 # wavelength ``w`` between built ``w_k`` and ``w_(k+1)`` reads rows ``a = m W + k`` and
 # ``b = a + 1`` with weight ``t`` (the arithmetic of ``TableSet._bracket``):
 # ``theta = theta_a (1 - t) + theta_b t``, or the nearer row for materials sampled "nearest".
+#
+# Where the time goes (scripts/profile_tableset.py: one thread, CPU time, 4e6 photons of two
+# materials at random wavelengths between 30 built ones, the bench's skin set of
+# 14-interval angle tables; a busy machine scales every number alike): of about 8.5 ns a
+# photon, the uniform takes 0.5, the rows (checks, wavelength bracket) 2.5 (1.5 with the
+# material and wavelength arrays in cache), the two tables' look-ups and the blend 4.5,
+# held by the dependent loads (row -> cell -> nodes), not by their count or the cache: a
+# merged cell for the two bracketing tables, a smaller cell grid, 32-bit offsets and a
+# record of all of a cell's numbers in one cache line each measured the same; one fused
+# loop (rows and look-ups) and two scalar passes (cells, then read-outs) were slower.
+# Grouping photons by table cannot pay: photons already sorted by table save 0.9 ns of the
+# look-ups' 4.5, and a counting sort of each block costs 7 ns. LookupTable.sample takes
+# 3.3 ns on the same thread (numpy's uniform 2.3, a uniform-grid look-up 1).
 
 
 @njit(cache=True, error_model="numpy", nogil=True, boundscheck=False, inline="always")
