@@ -77,7 +77,7 @@ def _lookups(args, rows, q, t, out, sort_block):
     sort) and looked up in that order."""
     real, head, grid, cell_q, cell_k, top = args[1], args[2], args[3], args[6], args[8], args[9]
     cell_at = head[:, 2]
-    one, two, three = np.uint64(1), np.uint64(2), np.uint64(3)
+    one = np.uint64(1)
     n = q.size
     R = head.shape[0]
     blk = sort_block if sort_block > 0 else n
@@ -99,16 +99,12 @@ def _lookups(args, rows, q, t, out, sort_block):
             i = b0 + order[j]
             x = q[i]
             a = rows[i]
-            b = a + one
-            ca = cell_at[a] + np.uint64(np.int64(x * grid[a]))
-            cb = cell_at[b] + np.uint64(np.int64(x * grid[b]))
-            ka = cell_k[ca] + three * np.uint64(x >= cell_q[ca])
-            kb = cell_k[cb] + three * np.uint64(x >= cell_q[cb])
+            ka = K.cell_offset(cell_at, grid, cell_k, cell_q, a, x)
+            kb = K.cell_offset(cell_at, grid, cell_k, cell_q, a + one, x)
             if max(ka, kb) >= real.size - 2:
                 return False
-            ta = min(real[ka + one] + (x - real[ka]) * real[ka + two], top[a])
-            tb = min(real[kb + one] + (x - real[kb]) * real[kb + two], top[b])
-            out[i] = ta * (1.0 - t[i]) + tb * t[i]
+            out[i] = (K.cell_angle(real, top, a, ka, x) * (1.0 - t[i])
+                      + K.cell_angle(real, top, a + one, kb, x) * t[i])
     return True
 
 

@@ -1073,6 +1073,22 @@ def _tableset_theta_block(kind, real, head, grid, index, cell_j, cell_q, exact, 
     return ok
 
 
+@njit(cache=True, error_model="numpy", nogil=True, boundscheck=False, inline="always")
+def cell_offset(cell_at, grid, cell_k, cell_q, a, x):  # pragma: no cover - compiled
+    """The offset in ``real`` of the interval of row ``a`` (uint64) that holds ``x`` in
+    [0, 1]: the row's cell ``cell_at[a] + floor(x grid[a])``, then ``cell_k + 3 (x >=
+    cell_q)`` (see :func:`_tableset_cells_block`)."""
+    c = cell_at[a] + np.uint64(np.int64(x * grid[a]))  # x grid[a] >= 0: a signed conversion
+    return cell_k[c] + _U3 * np.uint64(x >= cell_q[c])
+
+
+@njit(cache=True, error_model="numpy", nogil=True, boundscheck=False, inline="always")
+def cell_angle(real, top, a, k, x):  # pragma: no cover - compiled
+    """The angle ``min(n_j + (x - q_j) s_j, theta_max)`` of row ``a`` on the interval at
+    offset ``k`` (from :func:`cell_offset`): :func:`table_theta_at`'s arithmetic."""
+    return min(real[k + _U1] + (x - real[k]) * real[k + _U2], top[a])
+
+
 @njit(cache=True, error_model="numpy", nogil=True, boundscheck=False)
 def _tableset_cells_block(real, cell_at, grid, cell_k, cell_q, top, wl, uniform, w0, step,
                           nearest, mode, clamp, m, w, first, q, out, count, rows,
@@ -1095,7 +1111,6 @@ def _tableset_cells_block(real, cell_at, grid, cell_k, cell_q, top, wl, uniform,
     """
     ok = _tableset_rows(wl, uniform, w0, step, nearest, mode, clamp, m, w, first, count, rows,
                         weight)
-    three = _U3
     end = np.uint64(real.size - 2)  # the last q_j whose (n_j, s_j) follow
     if mode == 1 or wl.size == 1:
         # Every photon at one table (weight 0 or 1: the nearer row): one look-up, the bits of
@@ -1103,24 +1118,21 @@ def _tableset_cells_block(real, cell_at, grid, cell_k, cell_q, top, wl, uniform,
         for i in range(count):
             x = q[i]
             a = rows[i] + np.uint64(np.int64(weight[i]))
-            c = cell_at[a] + np.uint64(np.int64(x * grid[a]))
-            k = cell_k[c] + three * np.uint64(x >= cell_q[c])
+            k = cell_offset(cell_at, grid, cell_k, cell_q, a, x)
             if k >= end:
                 return False
-            out[i] = min(real[k + _U1] + (x - real[k]) * real[k + _U2], top[a])
+            out[i] = cell_angle(real, top, a, k, x)
         return ok
     for i in range(count):
         x = q[i]
         a = rows[i]
         b = a + _U1
-        ca = cell_at[a] + np.uint64(np.int64(x * grid[a]))
-        cb = cell_at[b] + np.uint64(np.int64(x * grid[b]))
-        ka = cell_k[ca] + three * np.uint64(x >= cell_q[ca])
-        kb = cell_k[cb] + three * np.uint64(x >= cell_q[cb])
+        ka = cell_offset(cell_at, grid, cell_k, cell_q, a, x)
+        kb = cell_offset(cell_at, grid, cell_k, cell_q, b, x)
         if max(ka, kb) >= end:
             return False
-        ta = min(real[ka + _U1] + (x - real[ka]) * real[ka + _U2], top[a])
-        tb = min(real[kb + _U1] + (x - real[kb]) * real[kb + _U2], top[b])
+        ta = cell_angle(real, top, a, ka, x)
+        tb = cell_angle(real, top, b, kb, x)
         t = weight[i]
         out[i] = ta * (1.0 - t) + tb * t  # exactly ta at t = 0, tb at t = 1
     return ok
