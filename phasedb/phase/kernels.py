@@ -925,16 +925,16 @@ def theta_inplace(kind, real, index, q):  # pragma: no cover - compiled
 #
 # Where the time goes (scripts/profile_tableset.py: one thread, CPU time, 4e6 photons of two
 # materials at random wavelengths between 30 built ones, the bench's skin set of
-# 14-interval angle tables; a busy machine scales every number alike): of about 8.5 ns a
-# photon, the uniform takes 0.5, the rows (checks, wavelength bracket) 2.5 (1.5 with the
-# material and wavelength arrays in cache), the two tables' look-ups and the blend 4.5,
-# held by the dependent loads (row -> cell -> nodes), not by their count or the cache: a
-# merged cell for the two bracketing tables, a smaller cell grid, 32-bit offsets and a
-# record of all of a cell's numbers in one cache line each measured the same; one fused
-# loop (rows and look-ups) and two scalar passes (cells, then read-outs) were slower.
-# Grouping photons by table cannot pay: photons already sorted by table save 0.9 ns of the
-# look-ups' 4.5, and a counting sort of each block costs 7 ns. LookupTable.sample takes
-# 3.3 ns on the same thread (numpy's uniform 2.3, a uniform-grid look-up 1).
+# 14-interval angle tables; 8.5 ns a photon at load 4 on 2 cores, 14.5 at load 10): the
+# uniform takes about 5 % of it, the rows (checks, wavelength bracket) 30 %, the two
+# tables' look-ups and the blend 55-65 %, held by the dependent loads (row -> cell ->
+# nodes), not by their count or the cache: a merged cell for the two bracketing tables, a
+# smaller cell grid, 32-bit offsets and a record of all of a cell's numbers in one cache
+# line each measured the same; one fused loop (rows and look-ups) and two scalar passes
+# (cells, then read-outs) were slower. Grouping photons by table cannot pay: photons
+# already sorted by table save 15-20 % of the look-ups' time, and a counting sort of each
+# block adds 50-150 % to it. LookupTable.sample takes 0.4-0.45 of the sampler's time on the
+# same thread (numpy's uniform and a uniform-grid look-up).
 
 
 @njit(cache=True, error_model="numpy", nogil=True, boundscheck=False, inline="always")
