@@ -1103,8 +1103,9 @@ def _tableset_cells_block(real, cell_at, grid, cell_k, cell_q, top, wl, uniform,
     (BLOCK) uint64 and ``weight`` (BLOCK) float64 are scratch.
 
     One loop per photon after the rows: scalar on purpose. Vectorised, the loads become
-    AVX-512 gathers, which took 7.2 ns per photon for the two look-ups against 4.1 ns for
-    scalar loads (AMD EPYC, one thread, the bench's skin set); the guard on the offset,
+    AVX-512 gathers: a copy of this loop compiled both ways took 7.2 ns per photon for the
+    two look-ups vectorised against 4.1 ns scalar (AMD EPYC, one thread, the bench's skin
+    set; NUMBA_LOOP_VECTORIZE=0 for the scalar build); the guard on the offset,
     never taken for a well-formed set, is the loop exit that keeps LLVM from vectorising it
     (numba has no per-loop switch) and refuses a damaged packing instead of reading past
     ``real``.
