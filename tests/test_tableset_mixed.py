@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from phasedb.errors import ParameterError, WavelengthError
+from phasedb.foundation.errors import ParameterError, WavelengthError
 from phasedb.phase.compiled import COMPILED_MIN_SAMPLES, numpy_only
 from phasedb.scene.build import build_tables
 from phasedb.scene.scene import Scene
