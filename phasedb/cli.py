@@ -1365,6 +1365,14 @@ def main(argv=None) -> int:
     except _Terminated:
         signals.restore()
         return _stopped(signals.word or "terminated")
+    except Exception:
+        # After a stop was asked, an error is the interruption's doing (numba, stopped inside
+        # its compiler, later reports "no compiled object yet"): the stop, in one line.
+        # Without a signal, a bug still shows its traceback.
+        signals.restore()
+        if signals.word is not None:
+            return _stopped(signals.word)
+        raise
     finally:
         signals.restore()
     if signals.word is not None:  # delivered, swallowed, and the command ended before the timer

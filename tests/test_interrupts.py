@@ -74,6 +74,40 @@ def test_a_swallowed_signal_still_ends_the_run(monkeypatch, capsys, sig, status,
         signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
 
 
+@pytest.mark.parametrize("sig, status, word", [(signal.SIGINT, 130, "interrupted"),
+                                                (signal.SIGTERM, 143, "terminated")])
+def test_an_error_left_by_a_signal_ends_the_run_as_the_stop(monkeypatch, capsys, sig, status,
+                                                            word):
+    """A signal inside numba's compiler can leave it half-built, so that the next use raises
+    RuntimeError ("no compiled object yet"): that is the stop, in one line, not a bug."""
+    import phasedb.database.db as dbmod
+
+    def interrupted_then_broken(*args, **kwargs):
+        try:
+            os.kill(os.getpid(), sig)
+            for _ in range(1000):  # the handler runs at the next bytecode
+                pass
+        except BaseException:
+            pass  # swallowed where it landed
+        raise RuntimeError("no compiled object yet for <Library '_grid_bin'>")
+
+    monkeypatch.setattr(dbmod.PhaseDB, "open", staticmethod(interrupted_then_broken))
+    assert main(["info"]) == status
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and word in err and "Traceback" not in err
+
+
+def test_an_error_without_a_signal_still_shows_its_traceback(monkeypatch):
+    import phasedb.database.db as dbmod
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(dbmod.PhaseDB, "open", staticmethod(broken))
+    with pytest.raises(RuntimeError, match="a bug"):
+        main(["info"])
+
+
 #: Runs the CLI with a line on stderr when the given runner step starts (test instrumentation).
 _DRIVER = """
 import sys
