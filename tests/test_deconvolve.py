@@ -196,7 +196,9 @@ def test_bad_inversion_arguments(measured_hg09):
     meas, _ = measured_hg09
     for kw, frag in [(dict(replicates=0), "replicates"), (dict(photons=0), "photons"),
                      (dict(tail="flat"), "tail model"), (dict(seed=-1), "seed"),
-                     (dict(measurement_se=[0.1]), "measurement_se")]:
+                     (dict(measurement_se=[0.1]), "measurement_se"),
+                     (dict(smoothing="auto"), "discrepancy"), (dict(smoothing=-1.0), "smoothing"),
+                     (dict(smoothing=math.nan), "smoothing")]:
         with pytest.raises(ParameterError, match=frag):
             deconvolve(meas, 0.5, **kw)
     with pytest.raises(ParameterError, match="Profile"):
@@ -319,18 +321,128 @@ def test_smoothing_leaves_a_smooth_correction_alone_and_damps_alternation():
     assert out.sum() == pytest.approx(1.0) and np.all(out > 0)
 
 
-def test_the_smoothing_costs_the_truths_little(hg09):
-    """docs/method.md: smoothing the exact answer with the default weight moves no bin of
-    the validation truths by more than 0.07 pp (here HG 0.75, HG 0.9 and the two-term HG at
-    tau 3, where the correction is largest)."""
-    from phasedb.deconvolve.invert import DEFAULT_SMOOTHING, smooth_correction
+# -- smoothness: the regularisation and how much it smooths ----------------------------------
+def test_the_roughness_matrix_divides_by_each_spacing():
+    """Second divided differences: (1, -2, 1) on equal bins; exact (zero) on a straight line
+    and constant on a parabola in theta whatever the widths; the first bin left free."""
+    from phasedb.deconvolve.invert import roughness_matrix
 
-    for name in ("hg-0.75", "hg-0.9", "two-term-hg"):
-        dist = TRUTHS[name]()[0]
-        f = truth_fractions(dist)
-        meas, _ = simulate_measurement(dist, GoniometerSlab(3.0), photons=200_000, seed=2)
-        moved = smooth_correction(f, meas.bin_fractions(), DEFAULT_SMOOTHING) - f
-        assert 100 * np.max(np.abs(moved)) < 0.07, name
+    d = roughness_matrix(np.arange(0.0, 7.0), free_first=False)
+    assert d.shape == (4, 6) and np.allclose(d[0, :3], [1.0, -2.0, 1.0])
+    edges = EDGES  # a half-width first bin
+    x = np.radians(0.5 * (edges[1:] + edges[:-1]))
+    d = roughness_matrix(edges, free_first=False)
+    h = np.median(np.diff(x))
+    assert np.allclose(d @ (3.0 - 2.0 * x), 0.0, atol=1e-12)
+    assert np.allclose(d @ x ** 2, 2.0 * h ** 2, rtol=1e-12)
+    free = roughness_matrix(edges)
+    assert free.shape == (10, 13) and np.all(free[:, 0] == 0.0)
+    assert roughness_matrix([0.0, 1.0, 2.0]).shape == (0, 2)
+
+
+def test_log_density_curvature_of_an_exponential_in_theta():
+    """A density per steradian exp(c theta^2) has log curvature 2c at every centre."""
+    from phasedb.deconvolve.invert import log_density_curvature
+
+    e = np.radians(EDGES)
+    # bin fractions of the density exp(-4 theta^2) per steradian, by fine quadrature
+    t = np.linspace(e[0], e[-1], 200_001)
+    w = np.exp(-4.0 * t ** 2) * np.sin(t)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))])
+    frac = np.diff(np.interp(e, t, cum))
+    curv = log_density_curvature(EDGES, frac)
+    # a bin's mean density is not its value at the centre: 2 % on the 5-degree bins; the
+    # first point leans on the half-width bin at the pole, whose solid-angle centroid is
+    # two thirds out (its mean density sits 0.8 degrees from its centre in theta)
+    assert curv[1:] == pytest.approx(np.full(10, -8.0), rel=0.02)
+    assert curv[0] == pytest.approx(-8.0, rel=0.2)
+
+
+def test_the_discrepancy_principle_takes_the_largest_weight_within_the_noise():
+    """With a fit whose chi-square grows with the weight, the choice is the largest weight of
+    the ladder at or below the degrees of freedom; the next smaller weight is returned for
+    the smoothing's share of the error; below 0.01 the search goes down."""
+    from phasedb.deconvolve.invert import (DISCREPANCY, SMOOTHING_WEIGHTS, _choose_smoothing,
+                                           _Inversion)
+
+    def fitter(chi2_of):
+        def fit(lam, warm):
+            return _Inversion(np.full(3, lam), None, 1, 0.0, chi2_of(lam), True)
+        return fit
+
+    lam, inv, its, less = _choose_smoothing(fitter(lambda w: 4.0 * w), DISCREPANCY, 12, 26.2)
+    assert lam == 3.0 and inv.chi2 <= 12 and less.fractions[0] == 1.0
+    assert 4.0 * SMOOTHING_WEIGHTS[SMOOTHING_WEIGHTS.index(lam) + 1] > 12
+    lam, _, _, less = _choose_smoothing(fitter(lambda w: 1e4 * w), DISCREPANCY, 12, 26.2)
+    assert lam == 1e-3 and less.fractions[0] == 1e-4
+    lam, inv, _, _ = _choose_smoothing(fitter(lambda w: 20.0 + w), DISCREPANCY, 12, 26.2)
+    assert lam == 0.0 and inv.chi2 == 20.0  # within the 99th percentile: accepted unsmoothed
+    lam, _, _, less = _choose_smoothing(fitter(lambda w: 4.0 * w), 0.5, 12, 26.2)
+    assert lam == 0.5 and less is None  # a weight given is used as given
+
+
+def test_single_scattering_closed_form_is_the_thin_slab(hg09):
+    """At tau = 0.02 the traced scattered light is single scattering but for O(tau): the
+    closed form of single_scattered_transmittance against the transport, bin by bin."""
+    from phasedb.deconvolve.forward import single_scattered_transmittance
+
+    slab = GoniometerSlab(0.02, unscattered="exclude")
+    photons = 400_000
+    r = slab.trace(hg09, EDGES, photons=photons, seed=8)
+    t1 = single_scattered_transmittance(slab, EDGES, np.diff(hg09.cdf(np.radians(EDGES))))
+    se = np.sqrt(r.scattered / photons)
+    assert np.all(np.abs(t1 - r.scattered) <= 5 * se + 0.02 * t1)
+    assert abs(t1.sum() / r.scattered.sum() - 1.0) < 0.02
+    with pytest.raises(ParameterError, match="index-matched"):
+        single_scattered_transmittance(GoniometerSlab(0.02, n_sample=1.4), EDGES, t1)
+
+
+def _single_share(slab, edges, fractions, tail):
+    from phasedb.deconvolve.forward import single_scattered_share
+
+    return single_scattered_share(slab, edges, fractions, tail)
+
+
+def _max_curvature(edges, fractions):
+    from phasedb.deconvolve.invert import log_density_curvature
+
+    return float(np.max(np.abs(log_density_curvature(edges, fractions))))
+
+
+@pytest.mark.parametrize("truth", ["hg-0.9", "two-term-hg"])
+def test_single_scattering_is_at_most_one_over_its_share_sharper_than_the_slab(truth):
+    """The bound the smoothness test below uses, checked on known truths: a bin-scale feature
+    of the phase function reaches the measurement diluted by the multiply scattered light,
+    so the measured log-density curvature is about the single-scattered share s times the
+    phase's, and the phase's is at most 1/s times the measured (at tau 1, s = 0.58)."""
+    dist = TRUTHS[truth]()[0]
+    slab = GoniometerSlab(1.0, unscattered="exclude")
+    meas, _ = simulate_measurement(dist, slab, photons=1_000_000, seed=4)
+    f = truth_fractions(dist)
+    s = _single_share(slab, EDGES, f, tail_for("hg", EDGES, f))
+    assert 0.5 < s < 0.7
+    assert _max_curvature(EDGES, f) <= _max_curvature(EDGES, meas.bin_fractions()) / s
+
+
+@pytest.mark.parametrize("key", [("epidermis", 302.0), ("stratum_corneum", 436.0)])
+def test_deconvolved_shipped_profiles_are_no_rougher_than_the_slab_allows(shipped_profiles, key):
+    """The report's figure: a shipped profile deconvolved as the report does (its photons,
+    one seed, beam left out, its optical thickness) has a log-density curvature at most 1/s
+    times the measured profile's (s its single-scattered share, the bound the truths obey
+    above): no bin-to-bin oscillation beyond what the data carry. The weight 0.01 fixed
+    (before the discrepancy principle) fitted the traces' noise: 1.8 and 6.9 times the
+    measured curvature for these two."""
+    from phasedb.validation.multiple_scattering import (CURVE_ITERATIONS, FIGURE_TAU, SIZES)
+    from phasedb.validation.report import DEFAULT_SEED
+
+    prof = shipped_profiles[key]
+    edges = np.concatenate([[0.0], prof.theta_upper_deg])
+    r = deconvolve(prof, FIGURE_TAU, unscattered="exclude", photons=SIZES[False]["photons"],
+                   seed=DEFAULT_SEED, replicates=1, perturbations=0, sensitivity=False, check=False,
+                   max_iterations=CURVE_ITERATIONS, threads=1)
+    s = _single_share(r.slab, edges, r.fraction, r.tail)
+    assert _max_curvature(edges, r.fraction) <= _max_curvature(edges, prof.bin_fractions()) / s
+    assert r.settings["smoothing_used"] > 0
 
 
 def test_a_profile_beyond_90_degrees_is_not_a_transmission_measurement():

@@ -25,7 +25,8 @@ from ..measured.profile import Profile
 from .tails import Tail
 
 __all__ = ["GoniometerSlab", "SlabReading", "UNSCATTERED_MODES", "phase_profile",
-           "phase_table", "unscattered_bounds"]
+           "phase_table", "single_scattered_share", "single_scattered_transmittance",
+           "unscattered_bounds"]
 
 #: What happens to the unscattered beam: in the first bin, or left out of the measurement.
 UNSCATTERED_MODES = ("include", "exclude")
@@ -204,3 +205,59 @@ def phase_table(edges_deg, fractions, tail: Tail):
 
     return LookupTable.from_profile(phase_profile(edges_deg, fractions, tail),
                                     method=PHASE_TABLE_METHOD, size=PHASE_TABLE_SIZE)
+
+
+def single_scattered_transmittance(slab: GoniometerSlab, edges_deg, sphere_fractions,
+                                   *, nodes: int = 16) -> np.ndarray:
+    """Light scattered exactly once that an index-matched slab transmits into each bin, per
+    incident photon (closed form), shape (m,).
+
+    A photon reaches depth ``z`` (optical units) unscattered with density ``e^-z``, scatters
+    there (probability ``a``) into exit cosine ``mu`` and leaves through the bottom face
+    with ``e^-(tau - z) / mu``; integrated over ``z``, ``a p(mu) mu (e^-tau - e^-tau/mu) /
+    (1 - mu)`` per steradian (``a tau e^-tau p`` at ``mu = 1``). The phase function is taken
+    uniform per steradian inside each bin, holding ``sphere_fractions`` (its bin fractions
+    of the whole sphere; the tail's share is not in them), and the bin's factor is a
+    Gauss-Legendre mean over its cosine range with ``nodes`` nodes. This is what the
+    multiply scattered light is measured against: the share of a bin's transmitted light
+    that scattered once carries the phase function's detail from bin to bin.
+
+    Raises
+    ------
+    ParameterError
+        A slab whose indices differ (refraction at the faces is not in the closed form).
+    """
+    if slab.n_sample != slab.n_outside:
+        raise ParameterError(
+            "the closed form of single scattering holds for an index-matched slab only "
+            f"(n_sample {slab.n_sample:g}, n_outside {slab.n_outside:g}); trace the slab "
+            "instead")
+    tau = slab.optical_thickness
+    e = np.radians(np.asarray(edges_deg, dtype=np.float64))
+    f = np.asarray(sphere_fractions, dtype=np.float64)
+    x, w = np.polynomial.legendre.leggauss(int(nodes))
+    mu_hi, mu_lo = np.cos(e[:-1]), np.cos(e[1:])
+    mu = 0.5 * (mu_hi - mu_lo)[:, None] * x[None, :] + 0.5 * (mu_hi + mu_lo)[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = np.where(1.0 - mu > 1e-12,
+                     mu * (math.exp(-tau) - np.exp(-tau / mu)) / (1.0 - mu),
+                     tau * math.exp(-tau))
+    return slab.albedo * f * (g @ w) / 2.0
+
+
+def single_scattered_share(slab: GoniometerSlab, edges_deg, fractions, tail: Tail, *,
+                           photons: int = 100_000, seed: int = 77, threads=None) -> float:
+    """The share of the scattered light an index-matched slab transmits into the measured
+    range that scattered exactly once (:func:`single_scattered_transmittance` over a trace
+    of the whole phase function: ``fractions`` over the measured range and ``tail``).
+
+    A bin-scale feature of the phase function reaches the measurement diluted by the
+    multiply scattered light, so the measured log-density curvature is about this share
+    times the phase's: its inverse bounds how much sharper than the measurement a
+    deconvolved profile may be (0.58 at optical thickness 1)."""
+    f = np.asarray(fractions, dtype=np.float64)
+    f = f / f.sum()
+    r = slab.trace(phase_table(edges_deg, f, tail), edges_deg, photons=photons, seed=seed,
+                   threads=threads)
+    t1 = single_scattered_transmittance(slab, edges_deg, f * (1.0 - tail.fraction))
+    return float(t1.sum() / r.scattered.sum())

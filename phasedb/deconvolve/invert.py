@@ -15,14 +15,20 @@ slab (:class:`~phasedb.deconvolve.forward.GoniometerSlab`). The method (docs/met
 3. Every trace of the iteration uses the same seed (common random numbers), so the forward
    model is one deterministic function of ``p`` rather than fresh noise at each step, and
    the unscattered beam enters at its exact expectation (no noise).
-4. Regularisation: the iteration stops at the discrepancy principle, as soon as the forward
-   profile matches the measurement within the combined noise of the trace and of the
-   measurement (chi-square at most the number of free bins), or after ``max_iterations``.
-   Fitting further would fit noise, which the deconvolution amplifies.
+4. Regularisation: after each update the log of the correction ``p / m`` is smoothed by a
+   Whittaker smoother (:func:`smooth_correction`; second divided differences over the bin
+   centres, so unequal bins are weighed by their widths). Its weight is chosen by the
+   discrepancy principle (:func:`deconvolve`, ``smoothing="discrepancy"``): the largest
+   weight whose fixed point still meets the measurement within the combined noise of the
+   trace and of the measurement (chi-square at most its degrees of freedom, what the true
+   phase function itself would give). Fitting closer would fit noise, which the
+   deconvolution amplifies into bin-to-bin oscillation.
 5. Standard errors: the inversion is repeated with ``replicates`` independent seeds (the
    estimate is their mean, its Monte Carlo error their spread over sqrt(R)), and with the
    measurement perturbed by its own noise at the first seed (warm-started; the spread is
-   the measurement's share); the two add in quadrature.
+   the measurement's share), and the smoothing's share, the change of the first seed's
+   answer between the chosen weight and the next smaller one tried; the three add in
+   quadrature.
 6. Forward check: the estimate traced again with fresh seeds (``CHECK_RUNS`` runs), against
    the measurement: largest difference in percentage points, chi-square and degrees of
    freedom.
@@ -47,7 +53,8 @@ from .forward import GoniometerSlab, phase_table, unscattered_bounds
 from .tails import DEFAULT_TAIL, TAIL_MODELS, Tail, tail_for
 
 __all__ = ["deconvolve", "DeconvolutionResult", "DEFAULT_PHOTONS", "DEFAULT_REPLICATES",
-           "DEFAULT_SMOOTHING",
+           "DEFAULT_SMOOTHING", "DISCREPANCY", "SMOOTHING_WEIGHTS", "log_density_curvature",
+           "smooth_correction",
            "CHECK_RUNS", "measurement_se_from_resolution", "mean_cosine_measured_range"]
 
 #: Photons per trace of the forward model unless told otherwise.
@@ -60,20 +67,31 @@ DEFAULT_PERTURBATIONS = 4
 CHECK_RUNS = 8
 #: Iterations of one inversion at most.
 MAX_ITERATIONS = 60
-#: An inversion has converged when its chi-square against the measurement is at most this
-#: times the free bins: the traced profile meets the measurement to about a third of the
-#: noise per bin, so the fit does not stop early (which would bias the estimate by the noise
-#: level it leaves).
+#: An unregularised inversion may stop when its chi-square against the measurement is at
+#: most this times the free bins (the traced profile then meets the measurement to about a
+#: third of the noise per bin: closer would only fit noise).
 CONVERGED_CHI2 = 0.1
+#: A regularised inversion has reached its fixed point when no bin moves by more than this
+#: relative amount in one iteration (the update contracts by about the share of multiply
+#: scattered light per step, so this takes some 5 to 10 iterations).
+FIXED_POINT_TOLERANCE = 1e-3
 #: Largest factor by which one iteration may raise or lower a bin's fraction.
 MAX_STEP = 4.0
-#: Iterations without improvement after which an inversion stops.
+#: Iterations without improvement after which an unregularised inversion stops.
 PATIENCE = 4
+#: The smoother's weight is chosen by the discrepancy principle (:func:`deconvolve`).
+DISCREPANCY = "discrepancy"
 #: Weight of the smoothness penalty on the log of the correction p / m
-#: (:func:`smooth_correction`).
-#: On the validation truths (HG 0.75 and 0.9, two-term HG, Mie) smoothing the exact answer
-#: with it moves no bin by more than 0.07 pp at optical thickness up to 3.
-DEFAULT_SMOOTHING = 0.01
+#: (:func:`smooth_correction`): by default chosen from the data (:data:`DISCREPANCY`); a
+#: number fixes it.
+DEFAULT_SMOOTHING = DISCREPANCY
+#: The weights the discrepancy principle chooses among, half a decade apart where it
+#: usually lands (the penalty is on second
+#: differences scaled to the median bin width, so a weight is per bin). At 1e4 the
+#: correction over the penalised bins is a straight line in theta to within 1e-4 of its
+#: curvature (the smallest non-zero eigenvalue of the penalty on 12 bins is ~5e-3): more
+#: cannot smooth further.
+SMOOTHING_WEIGHTS = (0.0, 1e-4, 1e-3, 1e-2, 3e-2, 1e-1, 3e-1, 1.0, 3.0, 1e1, 3e1, 1e2, 1e3, 1e4)
 #: Smallest share a bin's scattered light may be given (keeps the update multiplicative).
 _FLOOR = 1e-9
 
@@ -135,7 +153,8 @@ class DeconvolutionResult:
     tail : Tail
         The tail model's answer for ``fraction``.
     iterations : int
-        Iterations of the first seed's inversion.
+        Iterations of the first seed's inversions (every weight the discrepancy principle
+        tried).
     forward_check : dict
         ``max_abs_pp``, ``chi2``, ``dof``, ``photons``: the estimate traced with fresh seeds
         against the measurement.
@@ -356,15 +375,27 @@ def _noise_var(F, reading, photons):
 
 def _invert(m, var_m, slab, edges, start, tail_model, photons, seed, threads,
             max_iterations, smoothing) -> _Inversion:
-    """One inversion at one seed: the multiplicative update until the traced profile meets
-    the measurement to a tenth of the noise (chi-square <= CONVERGED_CHI2 x free bins), or
-    stops improving for PATIENCE iterations, or ``max_iterations``; the best iterate."""
+    """One inversion at one seed and one smoothing weight.
+
+    Unregularised (``smoothing == 0``) it stops as soon as the traced profile meets the
+    measurement to a third of the noise (chi-square <= CONVERGED_CHI2 x free bins), or stops
+    improving for PATIENCE iterations, or after ``max_iterations``, and returns the best
+    iterate: stopping there is what keeps it from fitting noise. Regularised, it runs to
+    the fixed point of update-then-smooth (no bin moving by FIXED_POINT_TOLERANCE) or
+    ``max_iterations``, and returns that last iterate: the fixed point is a property of the
+    weight alone, which the discrepancy principle needs (an earlier iterate fits closer
+    only because it is less smooth)."""
     p = np.maximum(np.asarray(start, dtype=np.float64), _FLOOR)
-    p /= p.sum()
+    # A start from a less smoothed answer is smoothed at this weight first, so that the
+    # iteration begins on the smooth side of its fixed point rather than walking there.
+    free_first = slab.include_unscattered
+    p = smooth_correction(p / p.sum(), m, smoothing, edges, free_first=free_first)
     dof = m.size - 1
     it = 0
     best = None
     stale = 0
+    relax = np.ones(m.size)
+    last_step = None
     while True:
         tail = tail_for(tail_model, edges, p)
         reading = _expected_reading(slab, slab.trace(phase_table(edges, p, tail), edges,
@@ -374,18 +405,25 @@ def _invert(m, var_m, slab, edges, start, tail_model, photons, seed, threads,
         var = _noise_var(F, reading, photons) + var_m
         chi2 = float(np.sum((F - m) ** 2 / np.where(var > 0, var, np.inf)))
         resid = float(np.max(np.abs(F - m)))
-        if best is None or chi2 < best.chi2:
-            best = _Inversion(p.copy(), tail, it, 100 * resid, chi2, False)
+        current = _Inversion(p.copy(), tail, it, 100 * resid, chi2, False)
+        if smoothing > 0:
+            best = current
+        elif best is None or chi2 < best.chi2:
+            best = current
             stale = 0
         else:
             stale += 1
-        if chi2 <= CONVERGED_CHI2 * dof:
+        if smoothing == 0 and chi2 <= CONVERGED_CHI2 * dof:
             best.converged = True
             return best
         if it >= max_iterations or stale >= PATIENCE:
             # The common random numbers make the forward model piecewise constant at the
             # scale of single photons: an iterate within the noise has converged.
             best.converged = best.chi2 <= dof
+            return best
+        if smoothing > 0 and it > 0 and np.max(np.abs(np.log(p / previous))) \
+                < FIXED_POINT_TOLERANCE:
+            best.converged = True
             return best
         S = reading.scattered
         total = S.sum()
@@ -403,14 +441,17 @@ def _invert(m, var_m, slab, edges, start, tail_model, photons, seed, threads,
         # iteration, so that an early iterate whose scattered total is off (the beam's
         # share then asks a bin for less than nothing) does not empty a bin it cannot refill.
         ratio = np.clip(target / np.maximum(S, _FLOOR * total), 1.0 / MAX_STEP, MAX_STEP)
-        p = p * ratio
-        p = smooth_correction(p / p.sum(), m, smoothing)
+        # Damping where the update overshoots: a bin whose correction changes sign from one
+        # iteration to the next has its step halved from then on (the last bins and the
+        # tail continued from them feed back on each other with a gain above one).
+        step = np.log(ratio)
+        if last_step is not None:
+            relax = np.where(step * last_step < 0, np.maximum(relax / 2, 1 / 16), relax)
+        last_step = step
+        previous = p
+        p = p * np.exp(relax * step)
+        p = smooth_correction(p / p.sum(), m, smoothing, edges, free_first=free_first)
         it += 1
-
-
-def _smoothing_ladder(smoothing: float) -> list:
-    """The weights tried in turn: ``smoothing``, its tenth, its hundredth, then none."""
-    return [smoothing, smoothing / 10, smoothing / 100, 0.0] if smoothing > 0 else [0.0]
 
 
 def _chi2_99(dof: int) -> float:
@@ -423,28 +464,118 @@ def _chi2_99(dof: int) -> float:
 CHI2_FIT_QUANTILE_99: dict = {}
 
 
-def _roughness(m: int) -> np.ndarray:
-    """Second differences over bins 1 .. m-1 (equal widths; the forward cone, half as wide
-    and holding the beam, is left free), shape (m - 3, m)."""
-    d = np.zeros((max(m - 3, 0), m))
-    for i in range(m - 3):
-        d[i, i + 1:i + 4] = (1.0, -2.0, 1.0)
+def discrepancy_chi2(dof: int) -> float:
+    """The discrepancy principle's bound on the fit's chi-square: its degrees of freedom plus
+    one standard deviation of chi-square, ``dof + sqrt(2 dof)``. The true phase function's
+    own fit lies below it 85 % of the time (at 12 dof); holding the fit to ``dof`` alone
+    would ask for a better fit than the truth's half the time, and fit noise."""
+    return dof + math.sqrt(2.0 * dof)
+
+
+def _choose_smoothing(fit, smoothing, dof, fits):
+    """The weight and the first seed's inversion at it.
+
+    ``fit(weight, start)`` inverts at ``weight`` from ``start`` (None: the thin limit).
+    With ``smoothing == DISCREPANCY``: the discrepancy principle, the largest weight of
+    :data:`SMOOTHING_WEIGHTS` whose fixed point meets the measurement with chi-square at most
+    ``dof`` (:func:`discrepancy_chi2` of the degrees of freedom),
+    searched from 0.01 upward (each weight warm-started from the last) or downward if 0.01
+    already misses; if none does, the unregularised inversion if it is within the noise's
+    99th percentile ``fits``. With a number: that weight, or (if it misses ``fits``) a tenth,
+    a hundredth, then none. Returns ``(weight, inversion, iterations, less)``: ``less`` is
+    the inversion at the next smaller weight tried (None if none was), whose difference
+    from the chosen one measures what the smoothing moved."""
+    iterations = 0
+    if smoothing != DISCREPANCY:
+        ladder = [smoothing, smoothing / 10, smoothing / 100, 0.0] if smoothing > 0 else [0.0]
+        for lam in ladder:
+            inv = fit(lam, None)
+            iterations += inv.iterations
+            if inv.chi2 <= fits:
+                return lam, inv, iterations, None
+        return lam, inv, iterations, None
+    weights = SMOOTHING_WEIGHTS
+    k = weights.index(1e-2)
+    inv = fit(weights[k], None)
+    iterations += inv.iterations
+    if inv.chi2 <= dof:
+        less = None
+        while k + 1 < len(weights):
+            trial = fit(weights[k + 1], inv.fractions)
+            iterations += trial.iterations
+            if trial.chi2 > dof:
+                break
+            k, inv, less = k + 1, trial, inv
+        if less is None:
+            less = fit(weights[k - 1], inv.fractions)
+            iterations += less.iterations
+        return weights[k], inv, iterations, less
+    while k > 0:
+        k -= 1
+        inv = fit(weights[k], None)
+        iterations += inv.iterations
+        if inv.chi2 <= dof:
+            less = fit(weights[k - 1], inv.fractions) if k > 0 else None
+            iterations += less.iterations if less is not None else 0
+            return weights[k], inv, iterations, less
+    return 0.0, inv, iterations, None
+
+
+def roughness_matrix(edges_deg, free_first: bool = True) -> np.ndarray:
+    """Second divided differences of a function of the bin centres (theta), scaled by the
+    median centre spacing squared: shape (k - 2, m) for the k bins it covers (all ``m``, or
+    bins 1 .. m-1 with ``free_first``). On equal bins a row is (1, -2, 1); on unequal ones
+    each difference is divided by its own spacing, so a bin's width does not pass for
+    curvature."""
+    e = np.asarray(edges_deg, dtype=np.float64)
+    x = np.radians(0.5 * (e[1:] + e[:-1]))
+    m = x.size
+    idx = np.arange(1 if free_first else 0, m)
+    d = np.zeros((max(idx.size - 2, 0), m))
+    if idx.size < 3:
+        return d
+    h_ref = float(np.median(np.diff(x[idx])))
+    for r, (a, b, c) in enumerate(zip(idx[:-2], idx[1:-1], idx[2:])):
+        h1, h2 = x[b] - x[a], x[c] - x[b]
+        scale = 2.0 * h_ref ** 2 / (h1 + h2)
+        d[r, a], d[r, b], d[r, c] = scale / h1, -scale * (1 / h1 + 1 / h2), scale / h2
     return d
 
 
-def smooth_correction(p, m, smoothing):
+def log_density_curvature(edges_deg, fractions) -> np.ndarray:
+    """Second divided differences of the log of the density per steradian over the bin
+    centres, per radian squared, shape (m - 2,): the curvature of the profile as a log plot
+    of its density shows it, for bins of any widths (a bin's fraction over its solid
+    angle)."""
+    e = np.radians(np.asarray(edges_deg, dtype=np.float64))
+    f = np.asarray(fractions, dtype=np.float64)
+    y = np.log(np.maximum(f, _FLOOR) / (2 * np.pi * (np.cos(e[:-1]) - np.cos(e[1:]))))
+    d = roughness_matrix(edges_deg, free_first=False)
+    if d.shape[0] == 0:
+        return np.zeros(0)
+    x = 0.5 * (e[1:] + e[:-1])
+    return d @ y / float(np.median(np.diff(x))) ** 2
+
+
+def smooth_correction(p, m, smoothing, edges_deg=None, *, free_first: bool = True):
     """``p`` (bin fractions, shape (m,)) after the regularisation step against the
     measurement ``m`` (same shape), renormalised. The step: a Whittaker smoother of
-    ``log(p / m)``, the correction the
-    deconvolution applies to the measurement, with weight ``smoothing`` on its squared second
-    differences. Multiple scattering broadens by a smooth kernel, so the correction is
-    smooth where the data are; what it removes is the bin-to-bin alternation the inversion
-    amplifies from noise."""
+    ``log(p / m)``, the correction the deconvolution applies to the measurement, with weight
+    ``smoothing`` on its squared second differences over the bins' centres
+    (:func:`roughness_matrix` of ``edges_deg``; equal bins if None). With ``free_first``
+    the first bin is left out of the penalty: the inversion leaves it free when it holds
+    the unscattered beam, whose share no smoothness governs.
+    Multiple scattering broadens by a smooth kernel, so the correction is smooth where the
+    data are; what the step removes is the bin-to-bin alternation the inversion amplifies
+    from noise. The correction is the same for fractions as for densities per steradian
+    (a bin's solid angle cancels)."""
     if smoothing <= 0 or p.size < 4:
         return p
+    if edges_deg is None:
+        edges_deg = np.arange(p.size + 1, dtype=np.float64)
     ref = np.maximum(m, _FLOOR)
     x = np.log(np.maximum(p, _FLOOR) / ref)
-    d = _roughness(p.size)
+    d = roughness_matrix(edges_deg, free_first=free_first)
     x = np.linalg.solve(np.eye(p.size) + smoothing * d.T @ d, x)
     q = np.exp(x - x.max()) * ref
     return q / q.sum()
@@ -502,8 +633,10 @@ def deconvolve(measured: Profile, optical_thickness: float, *, albedo: float = 1
         recorded resolution (rounding of the cumulative), else 0.
     sensitivity : bool
         Run the tail-sensitivity check (one more inversion per other tail model).
-    smoothing : float
-        Weight of the regularisation (:data:`DEFAULT_SMOOTHING`; 0: none), >= 0.
+    smoothing : "discrepancy" or float
+        Weight of the regularisation: ``"discrepancy"`` (default) chooses it by the
+        discrepancy principle among :data:`SMOOTHING_WEIGHTS`; a number >= 0 fixes it (0:
+        none). The weight used is ``settings["smoothing_used"]``.
     initial : array_like, shape (m,), optional
         Fractions to start every inversion from instead of the thin limit (e.g. the answer
         at a nearby optical thickness); positive entries, renormalised.
@@ -540,10 +673,13 @@ def deconvolve(measured: Profile, optical_thickness: float, *, albedo: float = 1
     replicates = _check_int(replicates, "replicates", 1)
     perturbations = _check_int(perturbations, "perturbations", 0)
     max_iterations = _check_int(max_iterations, "max_iterations", 0)
-    if isinstance(smoothing, (bool, np.bool_)) or not isinstance(
-            smoothing, (int, float, np.integer, np.floating)) or not 0 <= smoothing < math.inf:
-        raise ParameterError(f"smoothing must be a finite number >= 0, got {smoothing!r}")
-    smoothing = float(smoothing)
+    if smoothing != DISCREPANCY:
+        if isinstance(smoothing, (bool, np.bool_)) or not isinstance(
+                smoothing, (int, float, np.integer, np.floating)) \
+                or not 0 <= smoothing < math.inf:
+            raise ParameterError(f"smoothing must be {DISCREPANCY!r} or a finite number >= 0, "
+                                 f"got {smoothing!r}")
+        smoothing = float(smoothing)
     edges = _edges(measured)
     if edges[-1] > 90.0:
         raise ParameterError(
@@ -587,17 +723,19 @@ def deconvolve(measured: Profile, optical_thickness: float, *, albedo: float = 1
                     or not start.sum() > 0:
                 raise ParameterError(f"initial must be {m.size} finite fractions >= 0, one per bin")
             start = start / start.sum()
-        # The smoothing actually used: the given weight, or a tenth of it, ... , or none,
-        # whichever first lets the first seed's inversion meet the measurement within its
-        # noise (chi-square below its 99th percentile): the data decide how smooth.
-        fits = CHI2_FIT_QUANTILE_99.setdefault(m.size - 1, _chi2_99(m.size - 1))
-        for lam in _smoothing_ladder(smoothing):
-            first = _invert(m, var_m, slab, edges, start, tail, photons, seed, threads,
-                            max_iterations, lam)
-            if first.chi2 <= fits:
-                break
-        smoothing = lam
-        settings["smoothing_used"] = lam
+        # The smoothing actually used (the discrepancy principle, or the weight given):
+        # the data decide how smooth.
+        dof = m.size - 1
+        fits = CHI2_FIT_QUANTILE_99.setdefault(dof, _chi2_99(dof))
+
+        def fit(lam, warm):
+            return _invert(m, var_m, slab, edges, start if warm is None else warm, tail,
+                           photons, seed, threads, max_iterations, lam)
+
+        smoothing, first, searched, less = _choose_smoothing(fit, smoothing,
+                                                             discrepancy_chi2(dof), fits)
+        settings["smoothing_used"] = smoothing
+        settings["smoothing_iterations"] = searched
         bar.update()
         if first.chi2 > fits:
             raise InfeasibleMeasurementError(
@@ -605,13 +743,14 @@ def deconvolve(measured: Profile, optical_thickness: float, *, albedo: float = 1
                 f"{first.iterations} iterations the closest single-scattering profile at "
                 f"optical thickness {slab.optical_thickness:g} still transmits a profile "
                 f"{first.residual_pp:.2g} pp away from the measurement (chi-square "
-                f"{first.chi2:.3g} on {m.size - 1} bins, noise allows {fits:.3g}); no "
+                f"{first.chi2:.3g} on {dof} bins, noise allows {fits:.3g}); no "
                 "single-scattering profile reproduces it there (try another "
                 "--optical-thickness or --unscattered)")
         runs = [first]
         for s in rep_seeds[1:]:
-            runs.append(_invert(m, var_m, slab, edges, start, tail, photons, s, threads,
-                                max_iterations, smoothing))
+            runs.append(_invert(m, var_m, slab, edges, first.fractions if smoothing > 0
+                                else start, tail, photons, s, threads, max_iterations,
+                                smoothing))
             bar.update()
         stack = np.stack([r.fractions for r in runs])
         est = stack.mean(axis=0)
@@ -622,11 +761,16 @@ def deconvolve(measured: Profile, optical_thickness: float, *, albedo: float = 1
         for k in range(perturbations if np.any(se_m > 0) else 0):
             mk = np.maximum(m + rng.normal(0.0, se_m), 0.0)
             mk /= mk.sum()
-            pert.append(_invert(mk, var_m, slab, edges, _start(mk, slab, edges), tail,
-                                photons, seed, threads, max_iterations, smoothing).fractions)
+            pert.append(_invert(mk, var_m, slab, edges, first.fractions if smoothing > 0
+                                else _start(mk, slab, edges), tail, photons, seed, threads,
+                                max_iterations, smoothing).fractions)
             bar.update()
         var_meas = np.stack(pert).var(axis=0, ddof=1) if len(pert) >= 2 else np.zeros_like(est)
-        se = np.sqrt(var_mc + var_meas)
+        # The smoothing's own share: what the last step of the weight (half a decade) moved
+        # the first seed's answer, a bias the seeds' spread does not show.
+        var_smooth = (first.fractions - less.fractions) ** 2 if less is not None \
+            else np.zeros_like(est)
+        se = np.sqrt(var_mc + var_meas + var_smooth)
         est_tail = tail_for(tail, edges, est)
         if check:
             check = _forward_check(m, est, est_tail, slab, edges, photons, replicates,
@@ -657,7 +801,7 @@ def deconvolve(measured: Profile, optical_thickness: float, *, albedo: float = 1
     t_u, _ = unscattered_bounds(slab)
     share = t_u / (t_u + _in_range_light(first, slab, edges, photons, seed, threads)) \
         if slab.include_unscattered else 0.0
-    return DeconvolutionResult(measured, slab, edges, est, se, est_tail, first.iterations,
+    return DeconvolutionResult(measured, slab, edges, est, se, est_tail, searched,
                                check, sens, settings, share, measured_tail)
 
 

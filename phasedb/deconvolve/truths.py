@@ -128,7 +128,8 @@ def validate_case(truth: str, tau: float, *, photons: int = 400_000,
         z = np.where(se > 0, err / se, np.inf)
     g_true_in = mean_cosine_measured_range(MEASUREMENT_EDGES_DEG, f_true)
     # What the regularisation alone does to the exact answer (the bias it costs at most).
-    smoothed = smooth_correction(f_true, meas.bin_fractions(), res.settings["smoothing_used"])
+    smoothed = smooth_correction(f_true, meas.bin_fractions(), res.settings["smoothing_used"],
+                                 MEASUREMENT_EDGES_DEG, free_first=slab.include_unscattered)
     return {
         "truth": truth, "label": label, "optical_thickness": tau, "unscattered": unscattered,
         "rms_pp": float(100 * np.sqrt(np.mean(err ** 2))),

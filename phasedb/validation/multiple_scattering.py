@@ -45,7 +45,7 @@ TWO_LAYER_PHOTONS = 100_000
 #: The section's small validation: (truth, optical thickness, unscattered beam).
 VALIDATION = (("hg-0.9", 1.0, "include"), ("two-term-hg", 1.0, "include"),
               ("two-term-hg", 1.0, "exclude"))
-#: Iterations at most per inversion of the curves (each starts from the previous tau's).
+#: Iterations at most per inversion (per smoothing weight tried) of the curves.
 CURVE_ITERATIONS = 10
 
 
@@ -80,19 +80,46 @@ def _curves(db, cases, seed, photons):
                "min_tau_beam_included": least_optical_thickness(float(prof.bin_fractions()[0]),
                                                          GoniometerSlab(1.0)),
                "single": {}, "single_with_tail": {}, "tail_fraction": {}, "refused": {}}
-        previous = None
+        # The figure's thickness first, its smoothing weight chosen by the discrepancy
+        # principle; the other thicknesses start from its answer with that weight (one
+        # inversion each instead of a search: the section's time).
+        first, why = _deconvolve(prof, FIGURE_TAU, seed, photons)
+        weight = first.settings["smoothing_used"] if first is not None else None
         for tau in ASSUMED_TAUS:
-            r, why = _deconvolve(prof, tau, seed, photons, initial=previous)
+            if tau == FIGURE_TAU:
+                r = first
+            elif first is None:
+                r, why = _deconvolve(prof, tau, seed, photons)
+            else:
+                r, why = _deconvolve(prof, tau, seed, photons, initial=first.fraction,
+                                     smoothing=weight)
             if r is None:
                 row["refused"][tau] = why
                 continue
-            previous = r.fraction
             row["single"][tau] = r.mean_cosine_measured_range
             row["single_with_tail"][tau] = r.mean_cosine
             row["tail_fraction"][tau] = r.tail.fraction
             results[(tissue, wl, tau)] = r
+        r = results.get((tissue, wl, FIGURE_TAU))
+        if r is not None:
+            row.update(_smoothness(r, prof, seed))
         rows.append(row)
     return rows, results
+
+
+def _smoothness(r, prof, seed) -> dict:
+    """How smooth the figure's deconvolved profile is: the weight the discrepancy principle
+    chose, the largest log-density curvature against the measured profile's, and the bound
+    1/s on their ratio (s the single-scattered share of the light in range)."""
+    from ..deconvolve.forward import single_scattered_share
+    from ..deconvolve.invert import log_density_curvature
+
+    share = single_scattered_share(r.slab, r.edges_deg, r.fraction, r.tail, seed=seed + 77,
+                                   threads=1)
+    curv = float(np.max(np.abs(log_density_curvature(r.edges_deg, r.fraction))))
+    curv_m = float(np.max(np.abs(log_density_curvature(r.edges_deg, prof.bin_fractions()))))
+    return {"smoothing": r.settings["smoothing_used"], "curvature": curv,
+            "curvature_measured": curv_m, "single_share": share}
 
 
 def _figure(ctx, cases, results):
@@ -121,7 +148,7 @@ def _figure(ctx, cases, results):
         fig, "deconvolved_fractions",
         f"measured bin fractions (dashed) and the single-scattering fractions deconvolved at "
         f"an assumed optical thickness {FIGURE_TAU:g} (solid; matched slab, albedo 1, beam "
-        "left out), per tissue and wavelength")
+        "left out, smoothing weight by the discrepancy principle), per tissue and wavelength")
 
 
 def _two_layer(db, results, photons, seed):
@@ -218,6 +245,28 @@ def section_multiple_scattering(ctx) -> str:
         f"{100 * max(r['first_bin'] for r in rows):.1f} %) need tau of at least "
         f"{min(taus_min):.2f} to {max(taus_min):.2f}; below that `phasedb deconvolve` with "
         "the beam included refuses the measurement in one line.\n")
+    smooth = [r for r in rows if "smoothing" in r]
+    if smooth:
+        ratios = [r["curvature"] / r["curvature_measured"] for r in smooth]
+        bounds = [1.0 / r["single_share"] for r in smooth]
+        weights = sorted({r["smoothing"] for r in smooth})
+        within = sum(q <= b for q, b in zip(ratios, bounds))
+        text.append(
+            f"The inversion is regularised by smoothing the log of its correction to the "
+            "measurement (second differences over the bin centres, docs/method.md section "
+            "14.3), with the weight chosen by the discrepancy principle: the largest whose fit "
+            "still meets the measurement with chi-square at most its degrees of freedom, the "
+            "noise of the traces and of the data's rounding counted. At tau "
+            f"{FIGURE_TAU:g} with {size['photons']} photons per trace it chose "
+            f"{', '.join(f'{w:g}' for w in weights)} (per bin). A bin-scale feature of the "
+            "phase function reaches the measurement diluted by the multiply scattered light, "
+            "so the single-scattering profile may be sharper than the measured one by at most "
+            f"about 1/s, s the single-scattered share of the light in range (here "
+            f"{min(r['single_share'] for r in smooth):.2f} to "
+            f"{max(r['single_share'] for r in smooth):.2f}, a bound of "
+            f"{min(bounds):.2f} to {max(bounds):.2f}): the largest log-density curvature of the "
+            f"deconvolved profiles is {min(ratios):.2f} to {max(ratios):.2f} times the measured "
+            f"one's, within the bound for {within} of {len(smooth)}.\n")
     text.append(_figure(ctx, cases, results))
     if two is None:
         text.append("The two-layer stack's tissues are not both in this database at its "
