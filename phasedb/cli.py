@@ -1105,6 +1105,10 @@ def _deconvolve_lines(d) -> list:
                      f"mean cosine (range) by {v['mean_cosine_measured_range_change']:+.4f}")
     lines.append(f"forward check: max |difference| {fc['max_abs_pp']:.3f} pp, chi-square "
                  f"{fc['chi2']:.1f} on {fc['dof']} dof ({fc['photons']} fresh photons)")
+    how = ("chosen by the discrepancy principle" if d["smoothing_requested"] == "discrepancy"
+           else f"asked {d['smoothing_requested']:g}")
+    lines.append(f"regularisation: smoothing weight {d['smoothing']:g} per bin on the log "
+                 f"correction's second differences ({how})")
     return lines
 
 

@@ -1,6 +1,7 @@
 """The deconvolution validated on known single-scattering phase functions.
 
     PYTHONPATH=. python scripts/validate_deconvolve.py [--photons 200000] [--quick] [--json]
+        [--unscattered include|exclude] [--truth NAME] [--tau TAU] [--threads N]
         [--out rows.json]
 
 HG 0.75, HG 0.9, a two-term HG and a Mie suspension (phasedb.spectral.mie) are traced as a
@@ -34,6 +35,8 @@ def main(argv=None):
     ap.add_argument("--unscattered", choices=("include", "exclude"), default="include")
     ap.add_argument("--truth", action="append", default=None, choices=sorted(TRUTHS))
     ap.add_argument("--tau", action="append", type=float, default=None)
+    ap.add_argument("--threads", type=int, default=None,
+                    help="transport threads per trace (default all; the streams depend on it)")
     ap.add_argument("--quick", action="store_true", help="20000 photons, 4e5 measured")
     ap.add_argument("--json", action="store_true", help="print the rows as JSON")
     ap.add_argument("--out", metavar="FILE.json", default=None, help="also write the rows as JSON")
@@ -44,7 +47,7 @@ def main(argv=None):
     rows = validation_rows(args.truth or tuple(TRUTHS), args.tau or VALIDATION_TAUS,
                            photons=args.photons, measurement_photons=args.measurement_photons,
                            replicates=args.replicates, perturbations=args.replicates,
-                           seed=args.seed, unscattered=args.unscattered,
+                           seed=args.seed, unscattered=args.unscattered, threads=args.threads,
                            progress=lambda: print(".", end="", file=sys.stderr, flush=True))
     print(file=sys.stderr)
     s = summary(rows)

@@ -118,8 +118,11 @@ def _smoothness(r, prof, seed) -> dict:
                                    threads=1)
     curv = float(np.max(np.abs(log_density_curvature(r.edges_deg, r.fraction))))
     curv_m = float(np.max(np.abs(log_density_curvature(r.edges_deg, prof.bin_fractions()))))
+    at = int(np.argmax(np.abs(log_density_curvature(r.edges_deg, r.fraction))))
     return {"smoothing": r.settings["smoothing_used"], "curvature": curv,
-            "curvature_measured": curv_m, "single_share": share}
+            "curvature_measured": curv_m, "single_share": share,
+            "curvature_at_deg": float(0.5 * (r.edges_deg[at + 1] + r.edges_deg[at + 2])),
+            "edges_last_deg": float(r.edges_deg[-1])}
 
 
 def _figure(ctx, cases, results):
@@ -255,8 +258,9 @@ def section_multiple_scattering(ctx) -> str:
             f"The inversion is regularised by smoothing the log of its correction to the "
             "measurement (second differences over the bin centres, docs/method.md section "
             "14.3), with the weight chosen by the discrepancy principle: the largest whose fit "
-            "still meets the measurement with chi-square at most its degrees of freedom, the "
-            "noise of the traces and of the data's rounding counted. At tau "
+            "still meets the measurement with chi-square at most its degrees of freedom plus "
+            "one standard deviation (the true phase function's own fit stays below that 85 % "
+            "of the time), the noise of the traces and of the data's rounding counted. At tau "
             f"{FIGURE_TAU:g} with {size['photons']} photons per trace it chose "
             f"{', '.join(f'{w:g}' for w in weights)} (per bin). A bin-scale feature of the "
             "phase function reaches the measurement diluted by the multiply scattered light, "
@@ -266,7 +270,17 @@ def section_multiple_scattering(ctx) -> str:
             f"{max(r['single_share'] for r in smooth):.2f}, a bound of "
             f"{min(bounds):.2f} to {max(bounds):.2f}): the largest log-density curvature of the "
             f"deconvolved profiles is {min(ratios):.2f} to {max(ratios):.2f} times the measured "
-            f"one's, within the bound for {within} of {len(smooth)}.\n")
+            f"one's, within the bound for {within} of {len(smooth)}"
+            + "".join(
+                f"; {r['tissue'].replace('_', ' ')} {r['wavelength_nm']:g} nm exceeds it "
+                f"({q:.2f}) at {r['curvature_at_deg']:g} deg"
+                for r, q, b in zip(smooth, ratios, bounds) if q > b)
+            + (". The bound is one of first order: towards the last angle most of the measured "
+               "light scattered more than once, and the single-scattering profile falls faster "
+               "than the measured one there" if within < len(smooth) and all(
+                   r["curvature_at_deg"] >= 0.8 * r["edges_last_deg"]
+                   for r, q, b in zip(smooth, ratios, bounds) if q > b)
+               else "") + ".\n")
     text.append(_figure(ctx, cases, results))
     if two is None:
         text.append("The two-layer stack's tissues are not both in this database at its "
