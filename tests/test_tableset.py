@@ -348,9 +348,11 @@ def test_compiled_core_matches_numpy_for_every_table_kind(db, method, wl):
     rng = np.random.default_rng(4)
     q = rng.random(n)
     q[:4] = [0.0, np.nextafter(1.0, 0.0), 1.0, 0.5]
-    ro, T = ts._head[0, 0], ts._head[0, 2]
-    if method != "published":  # the first table's breakpoints and their neighbours
-        b = ts._real[ro + 1: ro + 4 + 3 * T: 3]
+    ro, io = int(ts._head[0, 0]), int(ts._head[0, 1])
+    T = int(ts._index[io])  # the first table's intervals
+    if method != "published":  # the first table's T + 1 breakpoints and their neighbours
+        b = ts._real[ro + 1: ro + 2 + 3 * T: 3]
+        assert b.size == T + 1 and b[0] == 0.0 and b[-1] == 1.0 and 4 + 3 * b.size <= n
         edges = np.concatenate([b, np.nextafter(b, 0.0), np.nextafter(b, 1.0)])
         q[4:4 + edges.size] = np.clip(edges, 0.0, 1.0)
     m = rng.integers(0, ts.n_materials, n)
