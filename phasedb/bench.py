@@ -286,23 +286,31 @@ extrapolate = "clamp"
 """
 
 
-@benchmark("scene")
-def _bench_scene(quick: bool):
-    """Sampling a table set for photons of mixed materials and wavelengths, vs rng.random."""
-    from .scene.scene import Scene
+def _bench_tableset(quick: bool, n: int):
+    """The benchmarks' table set (:data:`_BENCH_SCENE`, built wavelengths 58 nm apart when
+    ``quick``, else 10 nm), one of its tables to sample alone, and ``n`` photons of mixed
+    materials and wavelengths: ``(ts, own, rng, materials, wavelengths_nm)``, the generator
+    continuing after those draws."""
     from .scene.build import build_tables
+    from .scene.scene import Scene
 
-    n = 100_000 if quick else 1_000_000
-    repeat = 3 if quick else 5
     scene = Scene.from_toml(_BENCH_SCENE.format(step=58.0 if quick else 10.0), source="bench")
     ts = build_tables(scene)
-    own = ts.table(0, ts.wavelengths_nm[-1])  # a table of the set, sampled alone
+    own = ts.table(0, ts.wavelengths_nm[-1])
     rng = np.random.default_rng(12345)
     mat = rng.integers(0, 2, n)
     wl = rng.uniform(256.0, 546.0, n)
+    return ts, own, rng, mat, wl
+
+
+@benchmark("scene")
+def _bench_scene(quick: bool):
+    """Sampling a table set for photons of mixed materials and wavelengths, vs rng.random."""
+    n = 100_000 if quick else 1_000_000
+    repeat = 3 if quick else 5
+    ts, single, rng, mat, wl = _bench_tableset(quick, n)
     wl_built = rng.choice(ts.wavelengths_nm, n)
     inc = np.array([0.0, 0.0, 1.0])
-    single = ts.table(0, ts.wavelengths_nm[-1])
 
     ref = best_time_s(lambda: rng.random(n), repeat=repeat)
     cases = [
@@ -824,8 +832,6 @@ def _bench_peers(quick: bool):
     from .phase.compiled import compiled_core
     from .phase.hg import HenyeyGreenstein
     from .phase.table import LookupTable
-    from .scene.build import build_tables
-    from .scene.scene import Scene
 
     n = 200_000 if quick else 4_000_000
     repeat = 3 if quick else 5
@@ -834,12 +840,7 @@ def _bench_peers(quick: bool):
     prof = db.profile("stratum_corneum", 546)
     table = LookupTable.from_profile(prof)
     hg = HenyeyGreenstein(0.9)
-    scene = Scene.from_toml(_BENCH_SCENE.format(step=58.0 if quick else 10.0), source="bench")
-    ts = build_tables(scene)
-    own = ts.table(0, ts.wavelengths_nm[-1])  # a table of the set, sampled alone
-    rng = np.random.default_rng(12345)
-    mat = rng.integers(0, 2, n)
-    wl = rng.uniform(256.0, 546.0, n)
+    ts, own, rng, mat, wl = _bench_tableset(quick, n)
     inc = np.array(PEER_INCIDENT)
     q, q2 = rng.random(n), rng.random(n)
     out = np.empty((n, 3))
