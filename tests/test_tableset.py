@@ -19,33 +19,14 @@ from phasedb.scene.scene import Scene
 from phasedb.phase.table import LookupTable
 from phasedb.scene.table_accuracy import table_bin_error_pct
 from phasedb.scene.build import build_tables
+from support.scenes import SCENE, small_scene
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "skin_slab.toml"
-
-SCENE = """
-name = "small"
-wavelengths = [{wl}]
-accuracy = {{ {acc} }}
-tables = {{ method = "{method}", precision = "{precision}", between = "{between}" }}
-[[materials]]
-name = "sc"
-tissue = "stratum_corneum"
-[[materials]]
-name = "epi"
-tissue = "epidermis"
-extrapolate = "clamp"
-"""
-
-
-def make(wl="280, 302, 400, 436", acc="cdf_error = 1e-3", method="linear",
-         precision="float32", between="auto"):
-    return Scene.from_toml(SCENE.format(wl=wl, acc=acc, method=method, precision=precision,
-                                        between=between), source="small.toml")
 
 
 @pytest.fixture(scope="module")
 def built(db):
-    return build_tables(make(), db)
+    return build_tables(small_scene(), db)
 
 
 @pytest.fixture(scope="module")
@@ -212,9 +193,9 @@ def test_directions(built):
 
 
 def test_between_auto_resolves_by_target(db):
-    loose = build_tables(make(wl="436, 546", acc="cdf_error = 0.4"), db)
+    loose = build_tables(small_scene(wl="436, 546", acc="cdf_error = 0.4"), db)
     assert [m.between for m in loose.material_data] == ["nearest", "nearest"]
-    tight = build_tables(make(wl="436, 546", acc="cdf_error = 1e-3"), db)
+    tight = build_tables(small_scene(wl="436, 546", acc="cdf_error = 1e-3"), db)
     assert [m.between for m in tight.material_data] == ["interpolate", "interpolate"]
     # nearest materials sample the nearer table by default
     q = np.linspace(0, 1, 11)
@@ -222,7 +203,7 @@ def test_between_auto_resolves_by_target(db):
 
 
 def test_bin_target_float64_and_pchip(db):
-    ts = build_tables(make(wl="436, 500", acc="bin_error_pct = 1.0", precision="float64",
+    ts = build_tables(small_scene(wl="436, 500", acc="bin_error_pct = 1.0", precision="float64",
                            method="linear-mu", between="interpolate"), db)
     assert ts.nodes.dtype == np.float64 and np.all(ts.bin_error_pct <= 1.0)
     for i in range(2):
@@ -343,7 +324,7 @@ def test_compiled_core_matches_numpy_for_every_table_kind(db, method, wl):
     single built wavelength (both rows the same)."""
     from phasedb.phase.compiled import COMPILED_MIN_SAMPLES, numpy_only
 
-    ts = build_tables(make(wl=wl, method=method), db)
+    ts = build_tables(small_scene(wl=wl, method=method), db)
     n = COMPILED_MIN_SAMPLES + 5
     rng = np.random.default_rng(4)
     q = rng.random(n)

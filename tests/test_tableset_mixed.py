@@ -9,28 +9,13 @@ import pytest
 from phasedb.foundation.errors import ParameterError, WavelengthError
 from phasedb.phase.compiled import COMPILED_MIN_SAMPLES, numpy_only
 from phasedb.scene.build import build_tables
-from phasedb.scene.scene import Scene
-
-SCENE = """
-name = "mixed"
-wavelengths = [{wl}]
-accuracy = {{ cdf_error = 1e-3 }}
-tables = {{ method = "linear", precision = "float32", between = "{between}" }}
-[[materials]]
-name = "sc"
-tissue = "stratum_corneum"
-[[materials]]
-name = "epi"
-tissue = "epidermis"
-extrapolate = "clamp"
-"""
+from support.scenes import small_scene
 
 N = COMPILED_MIN_SAMPLES + 1031  # not a multiple of the core's blocks
 
 
 def _set(db, wl="280, 302, 400, 436", between="interpolate"):
-    return build_tables(Scene.from_toml(SCENE.format(wl=wl, between=between),
-                                        source="mixed.toml"), db)
+    return build_tables(small_scene(wl=wl, between=between), db)
 
 
 @pytest.fixture(scope="module")
