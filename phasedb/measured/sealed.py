@@ -36,7 +36,7 @@ from ..foundation.errors import DatabaseError
 
 __all__ = ["USERBLOCK_BYTES", "IN_MEMORY_BYTES", "MAX_OBJECTS", "MAX_ATTRIBUTES", "seal",
            "open_sealed", "check_hard_links", "check_members", "read_array", "read_whole", "text_attr",
-           "int_attr", "float_attr", "json_attr", "memory_budget", "check_version"]
+           "int_attr", "float_attr", "json_attr", "memory_budget", "check_version", "read_sealed"]
 
 #: Size of the HDF5 user block holding the checksum header (a power of two >= 512).
 USERBLOCK_BYTES = 512
@@ -351,6 +351,33 @@ def memory_budget(file_bytes: int) -> int:
     (for example a chunked dataset with no chunks written, read as fill values) is crafted.
     """
     return 64 * int(file_bytes) + (1 << 20)
+
+
+#: What h5py and numpy raise at damaged contents that a reader's own checks did not name.
+READ_ERRORS = (OSError, KeyError, ValueError, TypeError, RuntimeError)
+
+
+def read_sealed(path, read, *, what: str, rebuild: str, fix: str, more_errors=(),
+                detail_chars=None):
+    """``read(f, path, max_bytes)`` on the sealed file ``path``, opened by :func:`open_sealed`.
+
+    The one skeleton of phasedb's strict readers: ``read``'s own DatabaseError passes
+    through; any other error of reading (:data:`READ_ERRORS` and ``more_errors``) becomes
+    one line, ``"{path} is damaged ({error}: {detail}); {fix}"``, the detail cut to
+    ``detail_chars`` characters if given. ``max_bytes`` is :func:`memory_budget` of the
+    file's size; ``what`` and ``rebuild`` are :func:`open_sealed`'s.
+    """
+    f, _kind, nbytes = open_sealed(path, what=what, rebuild=rebuild)
+    try:
+        with f:
+            return read(f, path, memory_budget(nbytes))
+    except DatabaseError:
+        raise
+    except READ_ERRORS + tuple(more_errors) as exc:
+        detail = str(exc) if detail_chars is None else str(exc)[:detail_chars]
+        raise DatabaseError(
+            f"{path} is damaged ({type(exc).__name__}: {detail}); {fix}"
+        ) from None
 
 
 def check_version(value, known, damaged, newer):

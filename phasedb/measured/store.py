@@ -50,8 +50,8 @@ from ..foundation.errors import DatabaseError, OutputError
 from .inputs import path_argument
 from .loader import TISSUE_NAME_PATTERN
 from . import score_spline
-from .sealed import (USERBLOCK_BYTES, check_hard_links, check_version, memory_budget, open_sealed,
-                     read_array, read_whole, seal)
+from .sealed import (USERBLOCK_BYTES, check_hard_links, check_version, read_array, read_sealed,
+                     read_whole, seal)
 
 __all__ = [
     "LAYOUT_VERSION",
@@ -597,16 +597,8 @@ def read_database(path) -> DatabaseContents:
             f"no database at {path}; build one with 'phasedb build --out {path}' or omit "
             "--db to use the shipped data"
         )
-    f, _kind, nbytes = open_sealed(path, what="phasedb database", rebuild=_REBUILD)
-    try:
-        with f:
-            return _read_verified(f, path, memory_budget(nbytes))
-    except DatabaseError:
-        raise
-    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
-        raise DatabaseError(
-            f"{path} is damaged ({type(exc).__name__}: {exc}); rebuild it with 'phasedb build'"
-        ) from None
+    return read_sealed(path, _read_verified, what="phasedb database", rebuild=_REBUILD,
+                       fix="rebuild it with 'phasedb build'")
 
 
 def _text_attr(f, key, default=""):

@@ -43,8 +43,8 @@ from pathlib import Path
 import numpy as np
 
 from ..foundation.errors import DatabaseError, ParameterError
-from ..measured.sealed import (USERBLOCK_BYTES, check_hard_links, check_version, memory_budget,
-                               open_sealed, read_array, seal)
+from ..measured.sealed import (USERBLOCK_BYTES, check_hard_links, check_version, read_array,
+                               read_sealed, seal)
 from ..measured.profile import SOURCES as PROFILE_SOURCES
 from ..measured.store import read_attrs, write_attrs
 from ..phase.packing import TABLE_KINDS
@@ -179,16 +179,8 @@ def read_tableset(path) -> dict:
         raise DatabaseError(
             f"no table set at {path}; build one with 'phasedb tables SCENE.toml --out {path}'"
         )
-    f, _kind, nbytes = open_sealed(path, what="phasedb table set", rebuild=_REBUILD)
-    try:
-        with f:
-            return _read_open(f, path, memory_budget(nbytes))
-    except DatabaseError:
-        raise
-    except (OSError, KeyError, ValueError, TypeError, RuntimeError, ParameterError) as exc:
-        raise DatabaseError(
-            f"{path} is damaged ({type(exc).__name__}: {exc}); rebuild it with 'phasedb tables'"
-        ) from None
+    return read_sealed(path, _read_open, what="phasedb table set", rebuild=_REBUILD,
+                       fix="rebuild it with 'phasedb tables'", more_errors=(ParameterError,))
 
 
 def _text(attrs, key, damaged):

@@ -32,8 +32,8 @@ import numpy as np
 from ..foundation.errors import DatabaseError
 from ..measured.inputs import path_argument
 from ..measured.sealed import (USERBLOCK_BYTES, check_hard_links, check_members, check_version,
-                               float_attr, int_attr, json_attr, memory_budget, open_sealed,
-                               read_array, seal, text_attr)
+                               float_attr, int_attr, json_attr, read_array, read_sealed, seal,
+                               text_attr)
 from .estimate import estimate_rows
 from .tallies import Grid, tally_layout
 
@@ -297,16 +297,8 @@ def load_result(path) -> TransportResult:
     path = path_argument(path, "path")
     if not path.exists():
         raise DatabaseError(f"no transport result at {path}; check the path")
-    f, _kind, nbytes = open_sealed(path, what="phasedb transport result", rebuild=_REBUILD)
-    try:
-        with f:
-            return _read_open(f, path, memory_budget(nbytes))
-    except DatabaseError:
-        raise
-    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
-        raise DatabaseError(
-            f"{path} is damaged ({type(exc).__name__}: {str(exc)[:80]}); rerun '{_REBUILD}'"
-        ) from None
+    return read_sealed(path, _read_open, what="phasedb transport result", rebuild=_REBUILD,
+                       fix=f"rerun '{_REBUILD}'", detail_chars=80)
 
 
 def _read_open(f, path, max_bytes) -> TransportResult:
