@@ -22,6 +22,7 @@ import numpy as np
 
 from ..foundation.errors import ParameterError, unknown_name_error
 from ..measured.profile import Profile
+from ..transport.sample import check_number
 from .tails import Tail
 
 __all__ = ["GoniometerSlab", "SlabReading", "UNSCATTERED_MODES", "phase_profile",
@@ -42,20 +43,6 @@ PHASE_TABLE_METHOD = "pchip"
 #: over the validation truths and the shipped profiles; 5e-6 at 1000), a tenth of the
 #: data's resolution, at a quarter of the cost (the inversion builds a table per iteration).
 PHASE_TABLE_SIZE = 256
-
-
-def _number(value, name, *, lo=None, lo_open=False, hi=None, way="") -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(
-            value, (int, float, np.integer, np.floating)):
-        raise ParameterError(f"{name} must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ParameterError(f"{name} must be finite, got {value!r}{way}")
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise ParameterError(f"{name} = {value!r} must be {'>' if lo_open else '>='} {lo:g}{way}")
-    if hi is not None and v > hi:
-        raise ParameterError(f"{name} = {value!r} must be <= {hi:g}{way}")
-    return v
 
 
 @dataclass(frozen=True)
@@ -114,14 +101,14 @@ class GoniometerSlab:
     unscattered: str = "include"
 
     def __post_init__(self):
-        tau = _number(self.optical_thickness, "optical_thickness", lo=0.0,
+        tau = check_number(self.optical_thickness, "optical_thickness", lo=0.0,
                       way="; give the sample's optical thickness (mu_a + mu_s) d, >= 0")
-        if not 0.0 < _number(self.albedo, "albedo") <= 1.0:
+        if not 0.0 < check_number(self.albedo, "albedo") <= 1.0:
             raise ParameterError(
                 f"albedo = {self.albedo!r} must lie in (0, 1]: mu_s / (mu_a + mu_s) of a "
                 "scattering sample (1: no absorption)")
-        n_s = _number(self.n_sample, "n_sample", lo=0.0, lo_open=True)
-        n_o = _number(self.n_outside, "n_outside", lo=0.0, lo_open=True)
+        n_s = check_number(self.n_sample, "n_sample", lo=0.0, lo_open=True)
+        n_o = check_number(self.n_outside, "n_outside", lo=0.0, lo_open=True)
         if self.unscattered not in UNSCATTERED_MODES:
             raise unknown_name_error("unscattered mode", self.unscattered, UNSCATTERED_MODES)
         object.__setattr__(self, "optical_thickness", tau)

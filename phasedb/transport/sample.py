@@ -86,7 +86,7 @@ from ..scene.scene import (
     type_name,
 )
 
-__all__ = ["Layer", "Sample", "PHASE_KINDS", "parse_phase", "DEFAULT_ANGLE_BINS"]
+__all__ = ["Layer", "Sample", "PHASE_KINDS", "parse_phase", "DEFAULT_ANGLE_BINS", "check_number"]
 
 #: The phase names that take no parameters (the sphere and the database's profiles).
 _PLAIN_PHASES = ("isotropic", "measured", "hg-fit", "hg-fit-truncated")
@@ -178,7 +178,9 @@ def parse_phase(text: str, key: str = "phase"):
     return kind, tuple(values)
 
 
-def _check_number(value, key, *, lo=None, lo_open=False, hi=None, way="") -> float:
+def check_number(value, key, *, lo=None, lo_open=False, hi=None, way="") -> float:
+    """``float(value)`` for a finite real number within ``[lo, hi]`` (``lo`` excluded with
+    ``lo_open``), else a one-line ParameterError naming ``key`` and ending in ``way``."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ParameterError(f"{key} must be a number, got {type_name(value)} {value!r}")
     v = float(value)
@@ -228,11 +230,11 @@ class Layer:
 
     def checked(self, where: str = "layer") -> "Layer":
         """This layer with numbers as floats, or a ParameterError naming ``where.key``."""
-        t = _check_number(self.thickness_mm, f"{where}.thickness_mm", lo=0.0, lo_open=True,
+        t = check_number(self.thickness_mm, f"{where}.thickness_mm", lo=0.0, lo_open=True,
                           way="; give the thickness in mm (a thick layer for semi-infinite)")
-        n = _check_number(self.n, f"{where}.n", lo=0.0, lo_open=True)
-        mua = _check_number(self.mu_a_per_mm, f"{where}.mu_a_per_mm", lo=0.0)
-        mus = _check_number(self.mu_s_per_mm, f"{where}.mu_s_per_mm", lo=0.0)
+        n = check_number(self.n, f"{where}.n", lo=0.0, lo_open=True)
+        mua = check_number(self.mu_a_per_mm, f"{where}.mu_a_per_mm", lo=0.0)
+        mus = check_number(self.mu_s_per_mm, f"{where}.mu_s_per_mm", lo=0.0)
         wl = self.wavelength_nm
         if isinstance(self.phase, str):
             kind, _ = parse_phase(self.phase, f"{where}.phase")
@@ -263,13 +265,13 @@ class Layer:
                 if not vals:
                     raise ParameterError(f"{where}.wavelength_nm is an empty list; give >= 1 nm value")
                 wl = tuple(
-                    _check_number(v, f"{where}.wavelength_nm[{i}]", lo=0.0, lo_open=True)
+                    check_number(v, f"{where}.wavelength_nm[{i}]", lo=0.0, lo_open=True)
                     for i, v in enumerate(vals)
                 )
                 if len(set(wl)) != len(wl):
                     raise ParameterError(f"{where}.wavelength_nm lists a wavelength twice")
             else:
-                wl = _check_number(wl, f"{where}.wavelength_nm", lo=0.0, lo_open=True)
+                wl = check_number(wl, f"{where}.wavelength_nm", lo=0.0, lo_open=True)
         if self.extrapolate is not None:
             pol = [p for p in extrapolation_policies() if p != "error"]
             if self.extrapolate not in pol:
@@ -342,14 +344,14 @@ class Sample:
         object.__setattr__(self, "layers", tuple(checked))
         for name in ("n_above", "n_below"):
             object.__setattr__(
-                self, name, _check_number(getattr(self, name), f"ambient.{name}", lo=0.0, lo_open=True)
+                self, name, check_number(getattr(self, name), f"ambient.{name}", lo=0.0, lo_open=True)
             )
-        inc = _check_number(self.incidence_deg, "beam.incidence_deg", lo=0.0)
+        inc = check_number(self.incidence_deg, "beam.incidence_deg", lo=0.0)
         if inc >= 90.0:
             raise ParameterError(f"beam.incidence_deg = {inc:g} must be below 90 (grazing light never enters)")
         object.__setattr__(self, "incidence_deg", inc)
         if self.angle_edges_deg is not None:
-            edges = [_check_number(v, f"tally.angle_edges_deg[{i}]", lo=0.0, hi=90.0)
+            edges = [check_number(v, f"tally.angle_edges_deg[{i}]", lo=0.0, hi=90.0)
                      for i, v in enumerate(self.angle_edges_deg)]
             if len(edges) < 2:
                 raise ParameterError("tally.angle_edges_deg needs at least 2 edges (1 bin)")
@@ -373,7 +375,7 @@ class Sample:
         object.__setattr__(self, "radial_bins", int(nr))
         object.__setattr__(
             self, "radial_max_mm",
-            _check_number(self.radial_max_mm, "tally.radial_max_mm", lo=0.0, lo_open=True),
+            check_number(self.radial_max_mm, "tally.radial_max_mm", lo=0.0, lo_open=True),
         )
         if self.grid is not None and not isinstance(self.grid, Grid):
             raise ParameterError(f"grid must be a phasedb.transport.tallies.Grid, got {self.grid!r}")
