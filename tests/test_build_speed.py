@@ -485,7 +485,7 @@ def test_the_users_model_is_the_databases_numbers_with_scikit_learns_protocol(tm
     w = np.linspace(*model.wavelength_range_nm, 7)
     assert np.array_equal(model.predict(w), inner.predict(w))
     assert model.get_params() == clone(model).get_params()
-    assert as_estimator(model) is model
+    assert as_estimator(model) is model and db.spectral_model(t) is model
     with pytest.raises(TypeError, match="takes a SpectralModel"):
         as_estimator(object())
 

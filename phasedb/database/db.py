@@ -371,11 +371,15 @@ class PhaseDB:
         DatabaseError
             The stored model is damaged.
         """
-        return _pca.as_estimator(self._model(tissue))
+        # kept in the same cache, so that the estimator is made once and is what the
+        # database's own queries use from then on (a subclass: the same numbers)
+        model = self._models[tissue] = _pca.as_estimator(self._model(tissue))
+        return model
 
     def _model(self, tissue: str) -> "_pca.SpectralModel":
-        """:meth:`spectral_model` without scikit-learn's protocol (the same numbers): what
-        queries, reconstructions and ``info`` use, so that they import no scikit-learn."""
+        """:meth:`spectral_model` without scikit-learn's protocol (the same numbers; the
+        estimator itself once :meth:`spectral_model` made it): what queries,
+        reconstructions and ``info`` use, so that they import no scikit-learn."""
         if tissue in self._models:
             return self._models[tissue]
         rec = self._record(tissue)
