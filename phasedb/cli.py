@@ -1279,10 +1279,11 @@ class _Signals:
     :func:`main` catches it.
     """
 
-    def __init__(self):
+    def __init__(self, quiet_after_stop=False):
         self.signum = None
         self.previous = {}
         self.hook = None
+        self.quiet_after_stop = quiet_after_stop
 
     def install(self):
         import signal
@@ -1300,13 +1301,18 @@ class _Signals:
             for sig, fn in self.previous.items():
                 signal.signal(sig, fn)
             self.previous = {}
-            sys.unraisablehook = self.hook
+            if self.signum is None or not self.quiet_after_stop:
+                sys.unraisablehook = self.hook
+            # In the executable the quiet hook stays after a stop until the process ends:
+            # objects the signal cut short (numba's compiler, half-built) fail in their
+            # finalizers whenever the collector reaches them, and "Exception ignored" would
+            # follow the one-line message.
 
     def _unraisable(self, unraisable):
-        # Our own signal, swallowed in a finalizer: the timer raises it again, so the
-        # "Exception ignored" report would only add a traceback to the one-line message.
-        if not (self.signum is not None
-                and isinstance(unraisable.exc_value, (KeyboardInterrupt, _Terminated))):
+        # Once a signal was delivered, a finalizer's error is the interruption's doing (our
+        # own exception swallowed, or an object it left half-built); the timer raises the
+        # stop again, so the report would only add a traceback to the one-line message.
+        if self.signum is None:
             self.hook(unraisable)
 
     def _exception(self):
@@ -1344,12 +1350,16 @@ def _stopped(word) -> int:
     return _EXIT[word]
 
 
-def main(argv=None) -> int:
-    """Run the command line; returns the exit status (0 ok, 2 user error, 130 SIGINT, 143 SIGTERM)."""
+def main(argv=None, *, _exiting=False) -> int:
+    """Run the command line; returns the exit status (0 ok, 2 user error, 130 SIGINT, 143 SIGTERM).
+
+    ``_exiting`` (for :func:`entry`): the process ends after this call, so after a stop the
+    finalizer reports of what the signal cut short stay silenced until it does.
+    """
     import threading
 
     parser = build_parser()
-    signals = _Signals()
+    signals = _Signals(quiet_after_stop=_exiting)
     if threading.current_thread() is threading.main_thread():
         signals.install()
     try:
@@ -1400,7 +1410,7 @@ def entry() -> None:
     clusters, temporary folders): tearing down numba, scipy and friends module by module
     takes seconds on a busy machine, and a stopped run should end at once.
     """
-    code = main()
+    code = main(_exiting=True)
     if code in _EXIT.values():
         import atexit
         import os

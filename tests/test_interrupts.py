@@ -97,6 +97,43 @@ def test_an_error_left_by_a_signal_ends_the_run_as_the_stop(monkeypatch, capsys,
     assert out == "" and err.count("\n") == 1 and word in err and "Traceback" not in err
 
 
+#: The executable, with PhaseDB.open replaced: the signal lands and is swallowed, then objects
+#: it left half-built fail in their finalizers (as llvmlite's ObjectRef.__del__ does when
+#: numba's compiler is cut short: "AttributeError: 'PipelineTuningOptions' object has no
+#: attribute '_as_parameter_'"), one at once and one at exit.
+_HALF_BUILT = """
+import atexit, os, signal, sys
+import phasedb.database.db as dbmod
+sig = int(sys.argv.pop(1))
+class HalfBuilt:
+    def __del__(self):
+        raise AttributeError("'PipelineTuningOptions' object has no attribute '_as_parameter_'")
+def interrupted(*args, **kwargs):
+    try:
+        os.kill(os.getpid(), sig)
+        for _ in range(1000):
+            pass
+    except BaseException:
+        pass
+    HalfBuilt()
+    kept = [HalfBuilt()]
+    atexit.register(kept.clear)
+    raise RuntimeError("no compiled object yet")
+dbmod.PhaseDB.open = staticmethod(interrupted)
+from phasedb.cli import entry
+entry()
+"""
+
+
+@pytest.mark.parametrize("sig, status, word", [(signal.SIGINT, 130, "interrupted"),
+                                                (signal.SIGTERM, 143, "terminated")])
+def test_finalizers_failing_after_a_signal_leave_the_one_line(sig, status, word):
+    proc = subprocess.run([sys.executable, "-c", _HALF_BUILT, str(int(sig)), "info"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == status, proc.stderr
+    assert proc.stderr.count("\n") == 1 and word in proc.stderr, proc.stderr
+
+
 def test_an_error_without_a_signal_still_shows_its_traceback(monkeypatch):
     import phasedb.database.db as dbmod
 
