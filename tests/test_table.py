@@ -154,6 +154,47 @@ def test_pchip_model_monotone_and_through_points(shipped_profiles):
         np.testing.assert_allclose(m.cdf(m.ppf(q)), q, atol=1e-12)
 
 
+def _pchip_ppf_by_scipy(m, q):
+    """The pchip inverse by bisection on scipy's own spline evaluation (64 halvings): the
+    reference :meth:`PchipCumulative.ppf` evaluates the segment's cubic itself, for speed."""
+    from phasedb.foundation.numerics import theta_from_one_minus_cos
+
+    qq = np.where(np.isnan(q), 0.0, q)
+    c, xn = m._c_nodes, m._x_nodes
+    k = np.clip(np.searchsorted(c, qq, side="left"), 1, c.size - 1)
+    lo, hi = xn[k - 1].copy(), xn[k].copy()
+    for _ in range(64):
+        mid = 0.5 * (lo + hi)
+        below = m._spline(mid) < qq
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    x = np.where(qq >= c[k], xn[k], hi)
+    x = np.where(qq <= c[k - 1], xn[k - 1], x)
+    theta = np.where(x == xn[k], m.theta_nodes[k], theta_from_one_minus_cos(x))
+    theta = np.where(x == xn[k - 1], m.theta_nodes[k - 1], theta)
+    return np.where(np.isnan(q), np.nan, np.minimum(theta, m.theta_max))
+
+
+def test_pchip_inverse_is_bit_for_bit_the_bisection_on_scipys_spline(shipped_profiles):
+    """Shipped profiles and random ones with empty bins, at random q, every measured
+    cumulative and its neighbouring doubles, 0, 1 and subnormal q."""
+    rng = np.random.default_rng(7)
+    profiles = list(shipped_profiles.values())
+    for _ in range(60):
+        th = np.unique(rng.uniform(1e-3, np.pi, rng.integers(2, 30)))
+        w = rng.exponential(size=th.size) * (rng.random(th.size) > 0.25)
+        w[-1] += 0.1
+        c = np.minimum(np.cumsum(w) / w.sum(), 1.0)
+        c[-1] = 1.0
+        profiles.append(Profile("random", 500.0, th, c, source="model"))
+    for p in profiles:
+        m = PchipCumulative(p)
+        cum = p.cumulative
+        q = np.concatenate([rng.random(300), cum, np.nextafter(cum, 0.0),
+                            np.minimum(np.nextafter(cum, 2.0), 1.0), [0.0, 1.0, 5e-324, 1e-300]])
+        got, want = m.ppf(q), _pchip_ppf_by_scipy(m, q)
+        assert np.array_equal(got.view(np.int64), want.view(np.int64))
+
+
 @pytest.mark.parametrize("method", METHODS)
 def test_sized_by_tolerance(sc436, method):
     t = LookupTable.sized(sc436, 1e-4, method=method)

@@ -23,7 +23,7 @@ import numpy as np
 from ..foundation.errors import ParameterError, unknown_name_error
 from ..measured.profile import Profile
 from ..transport.sample import check_number
-from .tails import Tail
+from .tails import Tail, gauss_legendre
 
 __all__ = ["GoniometerSlab", "SlabReading", "UNSCATTERED_MODES", "phase_profile",
            "phase_table", "single_scattered_share", "single_scattered_transmittance",
@@ -138,10 +138,13 @@ class GoniometerSlab:
         (common random numbers across calls)."""
         from ..transport import run
 
-        d = run(self.sample(phase, edges_deg), photons=photons, seed=seed,
-                threads=threads).to_dict()
-        return SlabReading(np.asarray(d["transmittance_by_angle"]["fraction"], dtype=np.float64),
-                           float(d["unscattered_transmittance"]), self.include_unscattered)
+        res = run(self.sample(phase, edges_deg), photons=photons, seed=seed, threads=threads)
+        # Only the two tallies the goniometer sees (the inversion traces a slab per
+        # iteration; the whole result's estimates cost more than the photons of a small one).
+        by_angle, _ = res.estimate("t_angle")
+        unscattered, _ = res.estimate("unscattered_t")
+        return SlabReading(np.asarray(by_angle[0], dtype=np.float64),
+                           float(unscattered[0, 0]), self.include_unscattered)
 
     def to_dict(self) -> dict:
         return {"optical_thickness": self.optical_thickness, "albedo": self.albedo,
@@ -222,7 +225,7 @@ def single_scattered_transmittance(slab: GoniometerSlab, edges_deg, sphere_fract
     tau = slab.optical_thickness
     e = np.radians(np.asarray(edges_deg, dtype=np.float64))
     f = np.asarray(sphere_fractions, dtype=np.float64)
-    x, w = np.polynomial.legendre.leggauss(int(nodes))
+    x, w = gauss_legendre(int(nodes))
     mu_hi, mu_lo = np.cos(e[:-1]), np.cos(e[1:])
     mu = 0.5 * (mu_hi - mu_lo)[:, None] * x[None, :] + 0.5 * (mu_hi + mu_lo)[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -26,6 +26,7 @@ one (the sensitivity check).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -90,9 +91,20 @@ def _tail_grid(theta_max_deg: float) -> np.ndarray:
     return np.linspace(theta_max_deg, 180.0, n + 1)
 
 
+@functools.lru_cache(maxsize=None)
+def gauss_legendre(nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on [-1, 1], computed once per count (an
+    eigenproblem each time otherwise, and the inversion integrates a tail per iteration).
+    The arrays are read-only: they are shared."""
+    x, w = np.polynomial.legendre.leggauss(int(nodes))
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
+
+
 def _integrate(edges_deg, density) -> tuple[np.ndarray, float]:
     """Mass in each interval of ``density(theta_rad)`` per steradian, and its first moment."""
-    x, w = np.polynomial.legendre.leggauss(_GAUSS_NODES)
+    x, w = gauss_legendre(_GAUSS_NODES)
     e = np.radians(edges_deg)
     a, b = e[:-1, None], e[1:, None]
     t = 0.5 * (b - a) * x[None, :] + 0.5 * (a + b)
@@ -121,14 +133,15 @@ def _hg_shape(edges_deg, fractions) -> float:
     (one dimension; the inversion calls this at every iteration)."""
     from scipy.optimize import minimize_scalar
 
-    from ..phase.hg import HenyeyGreenstein
+    from ..phase.hg import cdf_half_angle
 
-    theta = np.radians(np.asarray(edges_deg, dtype=np.float64))
+    half = 0.5 * np.radians(np.asarray(edges_deg, dtype=np.float64))
+    t, c = np.sin(half), np.cos(half)  # once: the objective is evaluated at many g
     f = np.asarray(fractions, dtype=np.float64)
 
     def rms(g):
-        c = np.asarray(HenyeyGreenstein(g).cdf(theta), dtype=np.float64)
-        return float(np.sum((np.diff(c) / (c[-1] - c[0]) - f) ** 2))
+        c_g = np.minimum(cdf_half_angle(g, t, c), 1.0)
+        return float(np.sum((np.diff(c_g) / (c_g[-1] - c_g[0]) - f) ** 2))
 
     best = minimize_scalar(rms, bounds=(-0.999, 0.9999), method="bounded",
                            options={"xatol": 1e-4})

@@ -79,7 +79,7 @@ from ..foundation.geometry import (assemble_directions, batch_shape, direction_o
 from .compiled import COMPILED_MIN_SAMPLES, compiled_core, compiled_directions
 from .packing import pack_hg, pack_two_term_hg, register_packer
 
-__all__ = ["HenyeyGreenstein", "TwoTermHG", "check_g", "distribution_directions",
+__all__ = ["HenyeyGreenstein", "cdf_half_angle", "TwoTermHG", "check_g", "distribution_directions",
            "step_directions"]
 
 _FOUR_PI = 4.0 * math.pi
@@ -154,6 +154,22 @@ def _directions(dist, packed, incident, size, rng, dtype, out):
     return store_directions(out, dist._directions_numpy(n, batch, gen), dtype)
 
 
+def _distance(g: float, t, c):
+    """``D = sqrt(1 + g^2 - 2 g cos theta)`` from the half-angle sine ``t`` and cosine ``c``."""
+    if g >= 0:
+        return np.hypot(1.0 - g, (2.0 * math.sqrt(g)) * t)
+    return np.hypot(1.0 + g, (2.0 * math.sqrt(-g)) * c)
+
+
+def cdf_half_angle(g: float, t, c):
+    """HG's cumulative ``2 (1 + g) (t / D) (t / (D + 1 - g))`` from the half-angle sine ``t``
+    and cosine ``c`` of angles in [0, pi], for ``|g| < 1`` (unchecked): the arithmetic of
+    :meth:`HenyeyGreenstein.cdf`, for callers that evaluate many g at the same angles (a
+    fit computes ``t`` and ``c`` once)."""
+    d = _distance(g, t, c)
+    return (2.0 * (1.0 + g)) * (t / d) * (t / (d + (1.0 - g)))
+
+
 class HenyeyGreenstein(DistributionMixin):
     r"""The Henyey-Greenstein phase function with mean cosine ``g``, exact for every g.
 
@@ -213,11 +229,7 @@ class HenyeyGreenstein(DistributionMixin):
 
     # -- density and cumulative ----------------------------------------------------------
     def _distance(self, t, c):
-        """``D = sqrt(1 + g^2 - 2 g cos theta)`` from the half-angle sine and cosine."""
-        g = self.g
-        if g >= 0:
-            return np.hypot(1.0 - g, (2.0 * math.sqrt(g)) * t)
-        return np.hypot(1.0 + g, (2.0 * math.sqrt(-g)) * c)
+        return _distance(self.g, t, c)
 
     def pdf(self, theta):
         """Density per steradian at polar angle(s) ``theta`` (radians).
@@ -273,9 +285,7 @@ class HenyeyGreenstein(DistributionMixin):
             th = np.clip(theta, 0.0, np.pi)
             with np.errstate(invalid="ignore"):
                 half = 0.5 * th
-                t = np.sin(half)
-                d = self._distance(t, np.cos(half))
-                out = (2.0 * (1.0 + g)) * (t / d) * (t / (d + (1.0 - g)))
+                out = cdf_half_angle(g, np.sin(half), np.cos(half))
             out = np.where(theta > np.pi, 1.0, np.minimum(out, 1.0))
         return as_result(np.where(np.isnan(theta), np.nan, out), dtype)
 

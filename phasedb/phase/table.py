@@ -153,11 +153,27 @@ class PchipCumulative:
         # Bracket within the measured segment: c[k-1] < q <= c[k].
         k = np.clip(np.searchsorted(c, qq, side="left"), 1, c.size - 1)
         lo, hi = xn[k - 1].copy(), xn[k].copy()
+        # The cubic of segment k - 1 in scipy's own order of operations (PPoly: c3 + c2 s
+        # + c1 s^2 + c0 s^3, powers by repeated products), so the bisection sees exactly the
+        # spline's values; a midpoint stays in [x_(k-1), x_k], and where it rounds onto x_k
+        # the answer is x_k either way. One segment per q: no interval search per step.
+        c0, c1, c2, c3 = self._spline.c[:, k - 1]
+        x0 = self._spline.x[k - 1]
+        mid, s, v, z = (np.empty_like(lo) for _ in range(4))
+        below = np.empty(lo.shape, dtype=bool)
         for _ in range(64):  # interval halves each step; 64 steps reach adjacent doubles
-            mid = 0.5 * (lo + hi)
-            below = self._spline(mid) < qq
-            lo = np.where(below, mid, lo)
-            hi = np.where(below, hi, mid)
+            np.add(lo, hi, out=mid)
+            mid *= 0.5
+            np.subtract(mid, x0, out=s)
+            np.multiply(c2, s, out=v)
+            v += c3
+            np.multiply(s, s, out=z)
+            v += c1 * z
+            z *= s
+            v += c0 * z
+            np.less(v, qq, out=below)
+            np.copyto(lo, mid, where=below)
+            np.copyto(hi, mid, where=~below)
         x = np.where(qq >= c[k], xn[k], hi)  # exactly the measured node at q = C_k
         # ... but the lower node where q is also C_(k-1): the left limit of a jump (an
         # empty bin before node k), as Profile.ppf gives
