@@ -211,13 +211,19 @@ def test_families_table_matches_results_and_stands_on_its_numbers(report):
     assert set(runs) == {"measured", "hg-fit", "family", "family-truncated"}
 
 
-def test_multiple_scattering_section_covers_every_profile(report):
-    """One mean-cosine row per measured profile, each rising above the measured one at the
-    figure's optical thickness, and the table's cells are the results' numbers."""
+def test_multiple_scattering_section_rows_are_its_results(report):
+    """One mean-cosine row per deconvolved profile (a quick run: the two-layer stack's two),
+    each rising above the measured one at the figure's optical thickness, and the table's
+    cells are the results' numbers."""
     _, md, res = report
     ms = res["multiple_scattering"]
     rows = _table_rows(md, "## What the measurements hold of multiple scattering")
-    assert len(rows) == len(ms["curves"]) == 9
+    assert [(c["tissue"], c["wavelength_nm"]) for c in ms["curves"]] == [
+        ("epidermis", 436.0), ("stratum_corneum", 436.0)]
+    assert len(rows) == 2
+    assert "2 of the 9 measured profiles (a quick run deconvolves only the two-layer" in md
+    assert "Not run in a quick run: the inversion's check on known" in md
+    assert ms["validation"] == []
     for row, c in zip(rows, ms["curves"]):
         assert row[1] == f"{c['measured']:.4f}"
         assert float(row[4]) == pytest.approx(c["single"]["1.0"], abs=5e-5)
@@ -226,6 +232,14 @@ def test_multiple_scattering_section_covers_every_profile(report):
     assert "The optical thickness of the measured samples is not in the data" in md
     two = ms["two_layer"]
     assert set(two) >= {"diffuse_reflectance", "transmittance"}
+
+
+def test_the_full_multiple_scattering_section_deconvolves_every_shipped_profile(db):
+    from phasedb.validation.multiple_scattering import MAX_PROFILES, SIZES, _profiles
+
+    cases, n_all = _profiles(db)
+    assert n_all == 9 <= MAX_PROFILES and len(cases) == 9
+    assert SIZES[False]["validation_cases"] == 3 and SIZES[True]["validation_cases"] == 0
 
 
 def test_undrawn_figures_are_never_made(tmp_path, monkeypatch):

@@ -14,7 +14,8 @@ the data do not record. This section, on whatever database the report is given:
 - a small validation on known truths (the thorough one is scripts/validate_deconvolve.py).
 
 Photon counts are small so that the section runs in seconds; the numbers carry their
-standard errors.
+standard errors. A quick run deconvolves only the two-layer stack's two profiles and leaves
+the validation out, and says so.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ SIZES = {
     False: {"photons": 10_000, "validation_photons": 20_000,
             "measurement_photons": 200_000, "validation_cases": 3},
     True: {"photons": 2_000, "validation_photons": 5_000,
-           "measurement_photons": 50_000, "validation_cases": 1},
+           "measurement_photons": 50_000, "validation_cases": 0},
 }
 #: Photons of each two-layer transport run (full report; a quick one uses a fifth).
 TWO_LAYER_PHOTONS = 100_000
@@ -49,9 +50,18 @@ VALIDATION = (("hg-0.9", 1.0, "include"), ("two-term-hg", 1.0, "include"),
 CURVE_ITERATIONS = 10
 
 
-def _profiles(db):
+def _profiles(db, quick: bool = False):
+    """The profiles the section deconvolves, and how many the database has: the first
+    :data:`MAX_PROFILES`, or in a quick run the two-layer stack's two (each inversion
+    searches its smoothing weight: most of the section's time), else the first two."""
+    from .transport_check import TWO_LAYER
+
     cases = [(t, float(w)) for t in db.tissues for w in db.wavelengths(t)]
-    return cases[:MAX_PROFILES], len(cases)
+    if not quick:
+        return cases[:MAX_PROFILES], len(cases)
+    top, bottom, wl = TWO_LAYER
+    stack = [c for c in cases if c in ((top, float(wl)), (bottom, float(wl)))]
+    return (stack if len(stack) == 2 else cases[:2]), len(cases)
 
 
 def _deconvolve(prof, tau, seed, photons, **kw):
@@ -195,7 +205,7 @@ def section_multiple_scattering(ctx) -> str:
     from .markdown import md_table
 
     size = SIZES[bool(ctx.quick)]
-    cases, n_all = _profiles(ctx.db)
+    cases, n_all = _profiles(ctx.db, ctx.quick)
     rows, results = _curves(ctx.db, cases, ctx.seed, size["photons"])
     two = _two_layer(ctx.db, results, TWO_LAYER_PHOTONS // (5 if ctx.quick else 1), ctx.seed)
     from ..deconvolve.truths import validate_case
@@ -210,7 +220,10 @@ def section_multiple_scattering(ctx) -> str:
                                           "validation": vrows, "validation_summary": vs}
     text = ["## What the measurements hold of multiple scattering\n"]
     which = (f"all {n_all} measured profiles" if n_all == len(cases)
-             else f"the first {len(cases)} of the {n_all} measured profiles")
+             else f"{len(cases)} of the {n_all} measured profiles (" + (
+                 "a quick run deconvolves only the two-layer stack's two; the full report "
+                 f"deconvolves up to {MAX_PROFILES}" if ctx.quick else
+                 f"the first {len(cases)}") + ")")
     text.append(
         "Each profile is the light a thin sample transmitted, single and multiple scattering "
         "together; `phasedb deconvolve` recovers the single-scattering profile whose slab "
@@ -306,6 +319,13 @@ def section_multiple_scattering(ctx) -> str:
                          f"{two[k]['deconvolved']:.5f}", f"{two[k]['difference']:+.5f}",
                          f"{two[k]['relative_pct']:+.1f}", f"{two[k]['diff_se']:+.1f}"]
                         for k in ("diffuse_reflectance", "transmittance")]))
+    if not vrows:
+        text.append(
+            "\nNot run in a quick run: the inversion's check on known single-scattering phase "
+            f"functions (the full report runs {SIZES[False]['validation_cases']} cases with "
+            f"{SIZES[False]['validation_photons']} photons per trace; "
+            "`scripts/validate_deconvolve.py` is the thorough table).\n")
+        return "\n".join(text)
     head, body = markdown_rows(vrows)
     head.insert(2, "beam")
     for row, v in zip(body, vrows):
