@@ -193,6 +193,11 @@ def test_pchip_inverse_is_bit_for_bit_the_bisection_on_scipys_spline(shipped_pro
                             np.minimum(np.nextafter(cum, 2.0), 1.0), [0.0, 1.0, 5e-324, 1e-300]])
         got, want = m.ppf(q), _pchip_ppf_by_scipy(m, q)
         assert np.array_equal(got.view(np.int64), want.view(np.int64))
+        # a scalar and a 0-d array keep their shape, with the same bits
+        for one in (float(q[0]), np.float64(q[1]), np.array(q[2])):
+            got1 = m.ppf(one)
+            assert np.shape(got1) == () and float(got1) == float(_pchip_ppf_by_scipy(
+                m, np.asarray(one, dtype=np.float64)))
 
 
 @pytest.mark.parametrize("method", METHODS)

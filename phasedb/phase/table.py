@@ -152,7 +152,7 @@ class PchipCumulative:
         c, xn = self._c_nodes, self._x_nodes
         # Bracket within the measured segment: c[k-1] < q <= c[k].
         k = np.clip(np.searchsorted(c, qq, side="left"), 1, c.size - 1)
-        lo, hi = xn[k - 1].copy(), xn[k].copy()
+        lo, hi = np.array(xn[k - 1], dtype=np.float64), np.array(xn[k], dtype=np.float64)
         # The cubic of segment k - 1 in scipy's own order of operations (PPoly: c3 + c2 s
         # + c1 s^2 + c0 s^3, powers by repeated products), so the bisection sees exactly the
         # spline's values; a midpoint stays in [x_(k-1), x_k], and where it rounds onto x_k
