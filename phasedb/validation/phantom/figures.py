@@ -5,6 +5,8 @@ Each function returns ``(fig, axes)``; callers save them (:mod:`.study`).
 
 from __future__ import annotations
 
+import math
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -144,7 +146,7 @@ def plot_sweep(sweeps):
         ``{label: [SheetTallies, ...]}``, each list over increasing optical thickness.
         Error bars: two standard errors of the paired difference.
     """
-    fig, axes = plt.subplots(1, 2, figsize=(10.0, 3.8), dpi=100)
+    fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.6), dpi=100)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for k, (label, sheets) in enumerate(sweeps.items()):
         tau = np.array([s.optical_thickness for s in sheets])
@@ -152,14 +154,25 @@ def plot_sweep(sweeps):
             for other in METHODS[1:]:
                 d = np.array([s.difference(other, key) for s in sheets])
                 ax.errorbar(tau, d[:, 0], yerr=2 * d[:, 1], color=colours[k % len(colours)],
-                            ls=_STYLES[other], marker="o", ms=3, capsize=0,
-                            label=f"{label} vs {METHOD_LABELS[other]}")
+                            ls=_STYLES[other], marker="o", ms=3, capsize=0)
     for ax, name in zip(axes, ("transmittance", "diffuse reflectance")):
         ax.set_xscale("log")
         ax.axhline(0.0, color="0.5", lw=0.8)
         ax.set_xlabel("optical thickness (mu_a + mu_s) d")
         ax.set_ylabel(f"measured - HG, {name}")
         ax.grid(alpha=0.3)
-    axes[1].legend(fontsize=6, ncol=1)
-    fig.tight_layout()
+    # Below both panels (inside an axes the legend covered the curves): colour is the
+    # profile, line style the HG it is compared with.
+    from matplotlib.lines import Line2D
+
+    cases = [Line2D([], [], color=colours[k % len(colours)], marker="o", ms=3, label=label)
+             for k, label in enumerate(sweeps)]
+    styles = [Line2D([], [], color="0.2", ls=_STYLES[other], label=f"vs {METHOD_LABELS[other]}")
+              for other in METHODS[1:]]
+    rows = max(len(cases), len(styles))
+    fig.legend(handles=cases, loc="lower left", bbox_to_anchor=(0.06, 0.0), fontsize=7,
+               frameon=False, title="measured profile", title_fontsize=7)
+    fig.legend(handles=styles, loc="lower left", bbox_to_anchor=(0.5, 0.0), fontsize=7,
+               frameon=False, title="minus", title_fontsize=7)
+    fig.tight_layout(rect=(0.0, min(0.45, 0.04 * rows + 0.06), 1.0, 1.0))
     return fig, axes
