@@ -73,6 +73,13 @@ def _add_extrapolate(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _requested_profile(args, db=None):
+    """The profile TISSUE WAVELENGTH_NM asks for, under ``--extrapolate``, from ``db`` (default:
+    the database ``--db`` names)."""
+    db = _open_db(args) if db is None else db
+    return db.profile(args.tissue, args.wavelength_nm, extrapolate=args.extrapolate)
+
+
 def _refuse_out_over_inputs(out, *inputs) -> None:
     """Refuse ``--out`` naming one of the command's inputs, given as ``(what, path)`` pairs
     (the database, a scene or sample file): the write would replace what the command reads."""
@@ -283,7 +290,7 @@ def _add_query(sub):
     _add_extrapolate(p)
 
     def run(args):
-        prof = _open_db(args).profile(args.tissue, args.wavelength_nm, extrapolate=args.extrapolate)
+        prof = _requested_profile(args)
         obj = prof.to_dict()
         obj["estimated_error"] = _estimated_error(prof)
         obj["interpretation"] = prof.provenance.get("interpretation")
@@ -395,7 +402,7 @@ def _add_fit(sub):
                 "fit needs TISSUE and WAVELENGTH_NM (e.g. 'phasedb fit epidermis 436'), "
                 "or --all"
             )
-        prof = db.profile(args.tissue, args.wavelength_nm, extrapolate=args.extrapolate)
+        prof = _requested_profile(args, db)
         r = fit_hg(prof, args.metric or "rms")
         # Say what was fitted: a measurement, an interpolated or an extrapolated profile.
         return f"{_fit_line(r)} [{prof.source}]", {**r.to_dict(), "source": prof.source}
@@ -431,7 +438,7 @@ def _fit_families(args, db):
     names = list(FAMILIES) if args.family == "all" else [family(args.family).name]
     if "hg" not in names:  # the baseline the best is compared with
         names = ["hg"] + names
-    prof = db.profile(args.tissue, args.wavelength_nm, extrapolate=args.extrapolate)
+    prof = _requested_profile(args, db)
     metric = args.metric or "rms"
     fits = {name: fit_family(prof, name, metric) for name in names}
     best = min(fits, key=lambda k: fits[k].errors["rms"])
@@ -510,7 +517,7 @@ def _add_goniometer(sub):
                     f"--g {g:g} lies outside (-1, 1]; HG needs -1 <= g <= 1, and g = -1 (the "
                     "backward delta) puts no sample inside the measured bins"
                 )
-        prof = _open_db(args).profile(args.tissue, args.wavelength_nm, extrapolate=args.extrapolate)
+        prof = _requested_profile(args)
         seed = DEFAULT_SEED if args.seed is None else args.seed
         samplers = default_samplers(prof, args.g)
         res = run_samplers(prof, samplers, args.samples, seed=seed)
@@ -753,7 +760,7 @@ def _add_export(sub):
         if args.out is not None:
             _refuse_out_over_inputs(args.out, ("database", _db_path(args)))
             _refuse_out_over_inputs(args.out + ".json", ("database", _db_path(args)))
-        prof = _open_db(args).profile(args.tissue, args.wavelength_nm, extrapolate=args.extrapolate)
+        prof = _requested_profile(args)
         options = {}
         if args.model is not None:
             options["model"] = args.model
@@ -1067,7 +1074,7 @@ def _add_deconvolve(sub):
             raise ParameterError(
                 f"--name {args.name!r} is not a plain tissue name; use letters, digits, '_' or "
                 "'-', starting with a letter")
-        prof = _open_db(args).profile(args.tissue, args.wavelength_nm, extrapolate=args.extrapolate)
+        prof = _requested_profile(args)
         res = deconvolve(
             prof, args.optical_thickness, albedo=args.albedo, n_sample=args.n_sample,
             n_outside=args.n_outside, unscattered=args.unscattered,
@@ -1094,10 +1101,12 @@ def _deconvolve_lines(d) -> list:
         f"{d['optical_thickness']:g}, albedo {d['albedo']:g}, n {d['n_sample']:g} in "
         f"{d['n_outside']:g}, unscattered beam {d['unscattered']}d; {d['photons']} photons "
         f"per trace, {d['replicates']} seeds, {d['iterations']} iterations",
-        f"  {'upper edge (deg)':>16} {'measured':>9} {'single':>9} {'+- se':>7}",
+        f"  {'upper edge (deg)':>16} {'measured':>9} {'single':>9} {'+- se':>7} {'+- 95 %':>8}"
+        "  (percent)",
     ]
-    for e, fm, f, se in zip(ss["edges_deg"][1:], ms["fraction"], ss["fraction"], ss["fraction_se"]):
-        lines.append(f"  {e:16g} {100 * fm:9.3f} {100 * f:9.3f} {100 * se:7.3f}")
+    for e, fm, f, se, ci in zip(ss["edges_deg"][1:], ms["fraction"], ss["fraction"],
+                                ss["fraction_se"], ss["fraction_ci95"]):
+        lines.append(f"  {e:16g} {100 * fm:9.3f} {100 * f:9.3f} {100 * se:7.3f} {100 * ci:8.3f}")
     lines.append(
         f"mean cosine over the measured range: measured {ms['mean_cosine_measured_range']:.4f}, "
         f"single scattering {d['mean_cosine_measured_range']:.4f}")

@@ -10,7 +10,8 @@ thickness 0.1, 0.5, 1, 2 and 3, in the shipped data's 13 bins to 62.5 degrees; e
 simulated measurement (4e6 photons) is deconvolved and compared with the truth's own bin
 fractions over the measured range. Targets for tau <= 2: RMS <= 0.3 pp, worst bin <= 1 pp,
 mean cosine (measured range) within 0.005; coverage is the share of bins whose error lies
-within 1.96 stated standard errors (0.95 expected).
+within 1.96 stated standard errors, and within the stated 95 % intervals (Student's t on
+each standard error's own degrees of freedom; 0.95 expected).
 """
 
 from __future__ import annotations
@@ -66,8 +67,9 @@ def main(argv=None):
     print(f"\ntau <= 2: {s['target_met']} of {s['target_cases']} cases meet every target "
           f"(worst RMS {s['worst_rms_pp_target']:.3f} pp, worst bin "
           f"{s['worst_bin_pp_target']:.3f} pp, worst mean-cosine error "
-          f"{s['worst_mean_cosine_error_target']:.4f}); pooled coverage "
-          f"{s['coverage_pooled']:.2f} over {s['bins']} bins.")
+          f"{s['worst_mean_cosine_error_target']:.4f}); pooled coverage over {s['bins']} "
+          f"bins: {s['coverage_pooled']:.2f} within 1.96 standard errors, "
+          f"{s['coverage_ci95_pooled']:.2f} within the stated 95 % intervals.")
     for t, why in s["skipped"].items():
         print(f"skipped {t}: {why}")
     return 0

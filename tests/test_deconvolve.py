@@ -177,6 +177,81 @@ def test_hg_truth_is_recovered_within_its_stated_errors(hg09, measured_hg09):
     assert fc["dof"] == 12 and fc["chi2"] < 40 and fc["max_abs_pp"] < 0.5
 
 
+def test_the_standard_error_is_its_three_parts_and_the_bias_the_larger_estimate(
+        hg09, measured_hg09):
+    """se^2 = Monte Carlo^2 + measurement^2 + bias^2, and the bias part is at least what the
+    smoothing's last step moved (the forward check's update may only raise it)."""
+    meas, se_meas = measured_hg09
+    r = deconvolve(meas, 0.5, measurement_se=se_meas, seed=5, **QUICK)
+    parts = r.settings["fraction_se_parts"]
+    assert set(parts) == {"monte_carlo", "measurement", "bias"}
+    total = sum(np.asarray(v) ** 2 for v in parts.values())
+    np.testing.assert_allclose(r.fraction_se ** 2, total, rtol=1e-12)
+    unchecked = deconvolve(meas, 0.5, measurement_se=se_meas, seed=5, check=False, **QUICK)
+    np.testing.assert_array_equal(unchecked.fraction, r.fraction)  # the check moves no answer
+    assert np.all(parts["bias"] >= unchecked.settings["fraction_se_parts"]["bias"])
+
+
+def test_welch_satterthwaite_degrees_of_freedom_and_the_95_interval():
+    from scipy.stats import t
+
+    from phasedb.deconvolve.invert import DeconvolutionResult, se_degrees_of_freedom
+
+    one = np.ones(3)
+    assert np.all(se_degrees_of_freedom([(one, 3)], 0 * one) == 3.0)
+    assert np.all(se_degrees_of_freedom([(one, 3), (one, 3)], 0 * one) == 6.0)
+    # a known part adds variance, not uncertainty: (1 + 1)^2 / (1 / 3)
+    assert np.all(se_degrees_of_freedom([(one, 3)], one) == 12.0)
+    # nothing estimated (one seed, no perturbations): the normal quantile
+    nu = se_degrees_of_freedom([(0 * one, 0), (0 * one, -1)], one)
+    assert np.all(np.isinf(nu))
+    r = DeconvolutionResult(None, None, None, one, np.array([1.0, 2.0, 3.0]), None, 0, {},
+                            {}, {"fraction_se_dof": np.array([3.0, np.inf, 1e9])})
+    np.testing.assert_allclose(r.fraction_ci95, [t.ppf(0.975, 3), 2 * 1.959963984540054,
+                                                 3 * 1.959963984540054], rtol=1e-8)
+
+
+def test_the_update_bias_is_zero_where_the_check_meets_the_measurement_and_grows_with_a_miss():
+    """An estimate whose traced profile is the measurement has no update to make; one whose
+    traced profile misses a bin gets about that miss, scaled to the bin's fraction, as its
+    bias; with the beam in the first bin, the beam's exact share is not the phase's."""
+    from phasedb.deconvolve.forward import SlabReading
+    from phasedb.deconvolve.invert import _update_bias_variance
+
+    est = np.full(4, 0.25)
+    scattered = np.array([0.1, 0.2, 0.3, 0.4])
+    for mode in ("exclude", "include"):
+        slab = GoniometerSlab(1.0, unscattered=mode)
+        readings = [SlabReading(scattered, 0.3, mode == "include")] * 2
+        m = readings[0].fractions
+        assert np.all(_update_bias_variance(m, est, readings, slab) < 1e-30)
+        miss = m.copy()
+        miss[3] *= 1.04
+        miss /= miss.sum()
+        b2 = _update_bias_variance(miss, est, readings, slab)
+        if mode == "exclude":
+            # bin 3's ratio rises by about 4 %, the others fall by the renormalisation
+            assert np.sqrt(b2[3]) == pytest.approx(0.25 * 0.04 * (1 - 0.25), rel=0.15)
+            assert np.argmax(b2) == 3
+        else:  # the beam's share is taken out of bin 0 first: its scattered part moves too
+            assert b2[3] > 1e-6 and b2[0] > 1e-6 and b2[1] < 1e-6
+
+
+def test_the_forward_check_counts_the_measurements_own_noise(measured_hg09):
+    """The same estimate checked against a measurement said to be noisier has a smaller
+    chi-square (the true phase's forward profile differs from the data by their noise)."""
+    meas, se_meas = measured_hg09
+    quiet = deconvolve(meas, 0.5, measurement_se=se_meas, seed=5, check=False, **QUICK)
+    from phasedb.deconvolve.invert import _forward_check
+
+    est, tail = quiet.fraction, quiet.tail
+    args = (meas.bin_fractions(), None, est, tail, quiet.slab, quiet.edges_deg, 40_000, 2,
+            [3, 4, 5, 6], 1)
+    low = _forward_check(args[0], se_meas ** 2, *args[2:])
+    high = _forward_check(args[0], 4 * se_meas ** 2, *args[2:])
+    assert high["chi2"] < low["chi2"] and high["max_abs_pp"] == low["max_abs_pp"]
+
+
 def test_the_same_seed_gives_the_same_answer(measured_hg09):
     meas, se = measured_hg09
     kw = dict(photons=10_000, replicates=1, perturbations=0, sensitivity=False, seed=9)
@@ -379,6 +454,22 @@ def test_the_discrepancy_principle_takes_the_largest_weight_within_the_noise():
     assert lam == 0.0 and inv.chi2 == 20.0  # within the 99th percentile: accepted unsmoothed
     lam, _, _, less = _choose_smoothing(fitter(lambda w: 4.0 * w), 0.5, 12, 26.2)
     assert lam == 0.5 and less is None  # a weight given is used as given
+
+
+def test_fresh_seeds_confirm_the_weight_or_take_the_next_smaller_one():
+    """The fit's own chi-square lets 3 pass; fresh traces see a miss above 0.3, so 0.3 is
+    taken (each step down fits the next smaller weight for the smoothing's share); a judge
+    that passes everything changes nothing, and none goes below 0.01."""
+    from phasedb.deconvolve.invert import DISCREPANCY, _choose_smoothing, _Inversion
+
+    def fit(lam, warm):
+        return _Inversion(np.full(3, lam), None, 1, 0.0, 4.0 * lam, True)
+
+    lam, inv, _, less = _choose_smoothing(fit, DISCREPANCY, 12, 26.2,
+                                          judge=lambda i: 100.0 if i.fractions[0] > 0.3 else 5.0)
+    assert lam == 0.3 and inv.fractions[0] == 0.3 and less.fractions[0] == 0.1
+    assert _choose_smoothing(fit, DISCREPANCY, 12, 26.2, judge=lambda i: 0.0)[0] == 3.0
+    assert _choose_smoothing(fit, DISCREPANCY, 12, 26.2, judge=lambda i: 1e9)[0] == 0.01
 
 
 def test_single_scattering_closed_form_is_the_thin_slab(hg09):

@@ -20,18 +20,23 @@ slab (:class:`~phasedb.deconvolve.forward.GoniometerSlab`). The method (docs/met
    centres, so unequal bins are weighed by their widths). Its weight is chosen by the
    discrepancy principle (:func:`deconvolve`, ``smoothing="discrepancy"``): the largest
    weight whose fixed point still meets the measurement within the combined noise of the
-   trace and of the measurement (chi-square at most its degrees of freedom, what the true
-   phase function itself would give). Fitting closer would fit noise, which the
-   deconvolution amplifies into bin-to-bin oscillation.
+   trace and of the measurement (chi-square at most its degrees of freedom plus one
+   standard deviation of chi-square), then confirmed with fresh seeds: while the answer,
+   traced with seeds the inversion never used, misses the measurement beyond that bound,
+   the next smaller weight is taken (an inversion under common random numbers also fits
+   its own seed's noise, so its own chi-square is optimistic). Fitting closer would fit
+   noise, which the deconvolution amplifies into bin-to-bin oscillation.
 5. Standard errors: the inversion is repeated with ``replicates`` independent seeds (the
    estimate is their mean, its Monte Carlo error their spread over sqrt(R)), and with the
    measurement perturbed by its own noise at the first seed (warm-started; the spread is
-   the measurement's share), and the smoothing's share, the change of the first seed's
-   answer between the chosen weight and the next smaller one tried; the three add in
-   quadrature.
-6. Forward check: the estimate traced again with fresh seeds (``CHECK_RUNS`` runs), against
-   the measurement: largest difference in percentage points, chi-square and degrees of
-   freedom.
+   the measurement's share); the bias is the larger of the change of the first seed's
+   answer between the chosen weight and the next smaller one tried and the change one more
+   update against the forward check (6.) would make; the three add in quadrature, and a
+   95 % interval takes Student's t on their Welch-Satterthwaite degrees of freedom.
+6. Forward check: the estimate traced again with fresh seeds (``CHECK_RUNS`` runs,
+   ``CHECK_TRACES`` traces' worth of photons), against the measurement: largest difference
+   in percentage points, chi-square (the traces' noise, the estimate's and the
+   measurement's) and degrees of freedom.
 7. Tail sensitivity: the inversion is repeated with every other tail model
    (:data:`~phasedb.deconvolve.tails.TAIL_MODELS`); the largest change of a bin and of the
    mean cosine is reported.
@@ -55,7 +60,8 @@ from .tails import DEFAULT_TAIL, TAIL_MODELS, Tail, tail_for
 __all__ = ["deconvolve", "DeconvolutionResult", "DEFAULT_PHOTONS", "DEFAULT_REPLICATES",
            "DEFAULT_SMOOTHING", "DISCREPANCY", "SMOOTHING_WEIGHTS", "log_density_curvature",
            "smooth_correction",
-           "CHECK_RUNS", "measurement_se_from_resolution", "mean_cosine_measured_range"]
+           "CHECK_RUNS", "CHECK_TRACES", "se_degrees_of_freedom",
+           "measurement_se_from_resolution", "mean_cosine_measured_range"]
 
 #: Photons per trace of the forward model unless told otherwise.
 DEFAULT_PHOTONS = 200_000
@@ -65,6 +71,10 @@ DEFAULT_REPLICATES = 4
 DEFAULT_PERTURBATIONS = 4
 #: Independent runs of the forward check (their spread gives its per-bin error).
 CHECK_RUNS = 8
+#: Photons of the forward check in all, in traces' worth: four, so that its own noise is
+#: the estimate's (one trace's over the four replicates) and a bias shows above both; a
+#: few traces against the hundreds of the inversions.
+CHECK_TRACES = 4
 #: Iterations of one inversion at most.
 MAX_ITERATIONS = 60
 #: An unregularised inversion may stop when its chi-square against the measurement is at
@@ -148,8 +158,9 @@ class DeconvolutionResult:
         The measured bins' edges, degrees.
     fraction, fraction_se : ndarray, shape (m,)
         Single-scattering bin fractions normalised over the measured range, and their
-        standard errors (Monte Carlo and measurement noise; not the tail model's choice,
-        which ``tail_sensitivity`` states).
+        standard errors (Monte Carlo, measurement noise and the estimated bias, whose parts
+        are ``settings["fraction_se_parts"]``; not the tail model's choice, which
+        ``tail_sensitivity`` states).
     tail : Tail
         The tail model's answer for ``fraction``.
     iterations : int
@@ -184,6 +195,18 @@ class DeconvolutionResult:
         c = np.minimum(c / c[-1], 1.0)
         c[-1] = 1.0
         return np.maximum.accumulate(c)
+
+    @property
+    def fraction_ci95(self) -> np.ndarray:
+        """Half-width of each bin's 95 % interval, ``t(0.975, nu) x fraction_se``: Student's
+        t on the standard error's Welch-Satterthwaite degrees of freedom ``nu``
+        (:func:`se_degrees_of_freedom`; 1.96 where it is not estimated)."""
+        from scipy.stats import t
+
+        nu = np.asarray(self.settings.get("fraction_se_dof", np.inf), dtype=np.float64)
+        factor = np.where(np.isfinite(nu), t.ppf(0.975, np.where(np.isfinite(nu), nu, 1.0)),
+                          1.959963984540054)
+        return factor * self.fraction_se
 
     @property
     def mean_cosine_measured_range(self) -> float:
@@ -238,6 +261,9 @@ class DeconvolutionResult:
                 "cumulative": self.cumulative,
                 "fraction": self.fraction,
                 "fraction_se": self.fraction_se,
+                # the standard error's three parts (their squares add up to its square)
+                "fraction_se_parts": self.settings.get("fraction_se_parts", {}),
+                "fraction_ci95": self.fraction_ci95,
             },
             "tail_model": self.tail.model,
             "tail_parameter": self.tail.parameter,
@@ -431,16 +457,12 @@ def _invert(m, var_m, slab, edges, start, tail_model, photons, seed, threads,
             raise InfeasibleMeasurementError(
                 "the traced slab transmits no scattered light into the measured range; "
                 "raise --photons or check the optical thickness")
-        if slab.include_unscattered:
-            target = m * (reading.unscattered + total)
-            target[0] -= reading.unscattered
-        else:
-            target = m * total
-        target = np.maximum(target, _FLOOR * total)
         # A trust region on the update: a bin moves by at most MAX_STEP either way per
         # iteration, so that an early iterate whose scattered total is off (the beam's
         # share then asks a bin for less than nothing) does not empty a bin it cannot refill.
-        ratio = np.clip(target / np.maximum(S, _FLOOR * total), 1.0 / MAX_STEP, MAX_STEP)
+        ratio = np.clip(_update_ratio(m, S, reading.unscattered
+                                      if slab.include_unscattered else 0.0),
+                        1.0 / MAX_STEP, MAX_STEP)
         # Damping where the update overshoots: a bin whose correction changes sign from one
         # iteration to the next has its step halved from then on (the last bins and the
         # tail continued from them feed back on each other with a gain above one).
@@ -472,7 +494,7 @@ def discrepancy_chi2(dof: int) -> float:
     return dof + math.sqrt(2.0 * dof)
 
 
-def _choose_smoothing(fit, smoothing, dof, fits):
+def _choose_smoothing(fit, smoothing, dof, fits, judge=None):
     """The weight and the first seed's inversion at it.
 
     ``fit(weight, start)`` inverts at ``weight`` from ``start`` (None: the thin limit).
@@ -481,8 +503,13 @@ def _choose_smoothing(fit, smoothing, dof, fits):
     ``dof`` (:func:`discrepancy_chi2` of the degrees of freedom),
     searched from 0.01 upward (each weight warm-started from the last) or downward if 0.01
     already misses; if none does, the unregularised inversion if it is within the noise's
-    99th percentile ``fits``. With a number: that weight, or (if it misses ``fits``) a tenth,
-    a hundredth, then none. Returns ``(weight, inversion, iterations, less)``: ``less`` is
+    99th percentile ``fits``. With ``judge`` (an answer's chi-square traced with fresh
+    seeds, :func:`_forward_check` of it alone), the weight so found is confirmed: while the
+    fresh traces see its answer miss the measurement beyond ``dof``, the next smaller weight
+    is taken (down to 0.01, where the search began): under common random numbers an inversion
+    also fits its own seed's noise, so its own chi-square lets more smoothing pass than the
+    data allow. With a number: that weight, or (if it misses ``fits``) a tenth, a
+    hundredth, then none. Returns ``(weight, inversion, iterations, less)``: ``less`` is
     the inversion at the next smaller weight tried (None if none was), whose difference
     from the chosen one measures what the smoothing moved."""
     iterations = 0
@@ -507,6 +534,10 @@ def _choose_smoothing(fit, smoothing, dof, fits):
                 break
             k, inv, less = k + 1, trial, inv
         if less is None:
+            less = fit(weights[k - 1], inv.fractions)
+            iterations += less.iterations
+        while judge is not None and k > weights.index(1e-2) and judge(inv) > dof:
+            k, inv = k - 1, less
             less = fit(weights[k - 1], inv.fractions)
             iterations += less.iterations
         return weights[k], inv, iterations, less
@@ -732,8 +763,15 @@ def deconvolve(measured: Profile, optical_thickness: float, *, albedo: float = 1
             return _invert(m, var_m, slab, edges, start if warm is None else warm, tail,
                            photons, seed, threads, max_iterations, lam)
 
+        confirm_seeds = seeds[replicates + perturbations + CHECK_RUNS:
+                              replicates + perturbations + 2 * CHECK_RUNS]
+
+        def judge(inv):  # the answer alone traced with fresh seeds, its own noise counted
+            return _forward_check(m, var_m, inv.fractions, inv.tail, slab, edges, photons, 1,
+                                  confirm_seeds, threads)["chi2"]
+
         smoothing, first, searched, less = _choose_smoothing(fit, smoothing,
-                                                             discrepancy_chi2(dof), fits)
+                                                             discrepancy_chi2(dof), fits, judge)
         settings["smoothing_used"] = smoothing
         settings["smoothing_iterations"] = searched
         bar.update()
@@ -766,19 +804,29 @@ def deconvolve(measured: Profile, optical_thickness: float, *, albedo: float = 1
                                 max_iterations, smoothing).fractions)
             bar.update()
         var_meas = np.stack(pert).var(axis=0, ddof=1) if len(pert) >= 2 else np.zeros_like(est)
-        # The smoothing's own share: what the last step of the weight (half a decade) moved
-        # the first seed's answer, a bias the seeds' spread does not show.
+        # The bias, which the seeds' spread does not show, estimated twice: what the last
+        # step of the weight (half a decade) moved the first seed's answer, and (with the
+        # forward check) what one more update against the independent check would move
+        # the estimate. The larger counts.
         var_smooth = (first.fractions - less.fractions) ** 2 if less is not None \
             else np.zeros_like(est)
-        se = np.sqrt(var_mc + var_meas + var_smooth)
         est_tail = tail_for(tail, edges, est)
         if check:
-            check = _forward_check(m, est, est_tail, slab, edges, photons, replicates,
+            check = _forward_check(m, var_m, est, est_tail, slab, edges, photons, replicates,
                                    seeds[replicates + perturbations:replicates + perturbations
                                          + CHECK_RUNS], threads)
+            var_update = check.pop("bias_variance")
         else:
             check = {"max_abs_pp": math.nan, "chi2": math.nan, "dof": int(m.size - 1),
                      "photons": 0}
+            var_update = np.zeros_like(est)
+        var_bias = np.maximum(var_smooth, var_update)
+        se = np.sqrt(var_mc + var_meas + var_bias)
+        settings["fraction_se_parts"] = {"monte_carlo": np.sqrt(var_mc),
+                                         "measurement": np.sqrt(var_meas),
+                                         "bias": np.sqrt(var_bias)}
+        settings["fraction_se_dof"] = se_degrees_of_freedom(
+            [(var_mc, replicates - 1), (var_meas, len(pert) - 1)], var_bias)
         bar.update()
         sens = {}
         if sensitivity:
@@ -812,20 +860,67 @@ def _in_range_light(inv: _Inversion, slab, edges, photons, seed, threads) -> flo
     return float(r.scattered.sum())
 
 
-def _forward_check(m, est, tail, slab, edges, photons, replicates, seeds, threads) -> dict:
-    """The estimate traced afresh in ``len(seeds)`` runs (``photons`` in all) vs ``m``."""
+def se_degrees_of_freedom(parts, fixed) -> np.ndarray:
+    """Welch-Satterthwaite degrees of freedom of a variance that sums ``parts``, each
+    ``(variance, its degrees of freedom)`` estimated from that many (spread of R seeds: R -
+    1), and ``fixed`` (a variance taken as known: no degrees of freedom of its own), per
+    bin; infinite where nothing estimated contributes. Few seeds make a standard error
+    itself uncertain: with 4 of them alone, 1.96 standard errors cover 86 %, not 95 %."""
+    total = np.asarray(fixed, dtype=np.float64).copy()
+    denom = np.zeros_like(total)
+    for var, dof in parts:
+        var = np.asarray(var, dtype=np.float64)
+        total = total + var
+        if dof >= 1:
+            denom = denom + var ** 2 / dof
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(denom > 0, total ** 2 / denom, np.inf)
+
+
+def _forward_check(m, var_m, est, tail, slab, edges, photons, replicates, seeds,
+                   threads) -> dict:
+    """The estimate traced afresh in ``len(seeds)`` runs (:data:`CHECK_TRACES` x
+    ``photons`` in all) vs ``m`` (whose own variance per bin is ``var_m``)."""
     table = phase_table(edges, est, tail)
-    per = max(1, photons // len(seeds))
-    Fs = np.stack([_expected_reading(slab, slab.trace(table, edges, photons=per, seed=s,
-                                                      threads=threads)).fractions
-                   for s in seeds])
+    per = max(1, CHECK_TRACES * photons // len(seeds))
+    readings = [_expected_reading(slab, slab.trace(table, edges, photons=per, seed=s,
+                                                   threads=threads)) for s in seeds]
+    Fs = np.stack([r.fractions for r in readings])
     F = Fs.mean(axis=0)
     var_check = Fs.var(axis=0, ddof=1) / len(seeds)
     # The estimate's own Monte Carlo noise moves its forward profile by about one trace's
     # noise over sqrt(replicates) (each replicate fits the measurement at its own seed).
-    var = var_check * (1.0 + per * len(seeds) / (photons * replicates))
+    # The measurement is noisy too (its rounding): the true phase function's forward
+    # profile differs from it by that noise, which the fit's chi-square counts as well.
+    var = var_check * (1.0 + per * len(seeds) / (photons * replicates)) + var_m
     dof = int(m.size - 1)
     with np.errstate(divide="ignore", invalid="ignore"):
         z2 = np.where(var > 0, (F - m) ** 2 / var, 0.0)
     return {"max_abs_pp": float(100 * np.max(np.abs(F - m))), "chi2": float(np.sum(z2)),
-            "dof": dof, "photons": int(per * len(seeds)), "fraction": F}
+            "dof": dof, "photons": int(per * len(seeds)), "fraction": F,
+            "bias_variance": _update_bias_variance(m, est, readings, slab)}
+
+
+def _update_bias_variance(m, est, readings, slab) -> np.ndarray:
+    """The squared change one more multiplicative update would make to ``est`` with the
+    forward check's traces (``readings``) against ``m``: the estimate's bias as the
+    independent check sees it, whatever its cause (smoothing, an unfinished iteration).
+
+    Not reduced by the change's own noise (the traces' and the measurement's, about the
+    estimate's own Monte Carlo error): the biases it is there to catch are of that size, and
+    an estimate that subtracts its noise, floored at zero, misses them about half the time;
+    squared whole it errs on the safe side."""
+    S = np.mean([r.scattered for r in readings], axis=0)
+    u = readings[0].unscattered if slab.include_unscattered else 0.0  # exact expectation
+    p = est * _update_ratio(m, S, u)
+    return (p / p.sum() - est) ** 2
+
+
+def _update_ratio(m, scattered, unscattered: float) -> np.ndarray:
+    """The multiplicative update of each bin: the scattered light the measurement ``m`` asks
+    of it over what the trace gave (``scattered`` per bin, ``unscattered`` the beam counted
+    in the first bin, 0 when left out), both floored at a bin's least share."""
+    total = scattered.sum()
+    target = m * (unscattered + total)
+    target[0] -= unscattered
+    return np.maximum(target, _FLOOR * total) / np.maximum(scattered, _FLOOR * total)

@@ -137,6 +137,9 @@ def validate_case(truth: str, tau: float, *, photons: int = 400_000,
         "mean_cosine_error": res.mean_cosine_measured_range - g_true_in,
         "mean_cosine_full_error": res.mean_cosine - g_full,
         "coverage": float(np.mean(np.abs(z) <= 1.96)),
+        # within each bin's 95 % interval (Student's t on the standard error's own dof)
+        "coverage_ci95": float(np.mean(np.abs(err) <= res.fraction_ci95)),
+        "inside_ci95": np.abs(err) <= res.fraction_ci95,
         "smoothing": res.settings["smoothing_used"],
         "smoothing_bias_pp": float(100 * np.max(np.abs(smoothed - f_true))),
         "max_abs_z": float(np.max(np.abs(z))),
@@ -189,6 +192,8 @@ def summary(rows) -> dict:
         "target_cases": len(target),
         "target_met": sum(meets_targets(r) for r in target),
         "coverage_pooled": float(np.mean(np.abs(z) <= 1.96)) if z.size else math.nan,
+        "coverage_ci95_pooled": (float(np.mean(np.concatenate(
+            [np.asarray(r["inside_ci95"], dtype=bool) for r in done]))) if done else math.nan),
         "bins": int(z.size),
         "worst_rms_pp_target": max((r["rms_pp"] for r in target), default=math.nan),
         "worst_bin_pp_target": max((r["worst_pp"] for r in target), default=math.nan),
@@ -201,7 +206,8 @@ def summary(rows) -> dict:
 def markdown_rows(rows) -> tuple[list, list]:
     """Header and rows of the validation table."""
     head = ["truth", "tau", "RMS (pp)", "worst bin (pp)", "mean cosine error (range)",
-            "mean cosine error (with tail)", "coverage (1.96 se)", "forward chi2 / dof",
+            "mean cosine error (with tail)", "coverage (1.96 se)", "coverage (95 % interval)",
+            "forward chi2 / dof",
             "iterations", "targets"]
     body = []
     for r in rows:
@@ -212,6 +218,7 @@ def markdown_rows(rows) -> tuple[list, list]:
         fc = r["forward_check"]
         body.append([r["label"], f"{tau:g}", f"{r['rms_pp']:.3f}", f"{r['worst_pp']:.3f}",
                      f"{r['mean_cosine_error']:+.4f}", f"{r['mean_cosine_full_error']:+.4f}",
-                     f"{r['coverage']:.2f}", f"{fc['chi2']:.1f} / {fc['dof']}",
+                     f"{r['coverage']:.2f}", f"{r['coverage_ci95']:.2f}",
+                     f"{fc['chi2']:.1f} / {fc['dof']}",
                      str(r["iterations"]), met])
     return head, body

@@ -277,7 +277,9 @@ def section_multiple_scattering(ctx) -> str:
             "14.3), with the weight chosen by the discrepancy principle: the largest whose fit "
             "still meets the measurement with chi-square at most its degrees of freedom plus "
             "one standard deviation (the true phase function's own fit stays below that 85 % "
-            "of the time), the noise of the traces and of the data's rounding counted. At tau "
+            "of the time), the noise of the traces and of the data's rounding counted, and "
+            "confirmed by tracing its answer with fresh seeds (a smaller weight while those "
+            "see a miss beyond that bound). At tau "
             f"{FIGURE_TAU:g} with {size['photons']} photons per trace it chose "
             f"{', '.join(f'{w:g}' for w in weights)} (per bin). A bin-scale feature of the "
             "phase function reaches the measurement diluted by the multiply scattered light, "
@@ -342,7 +344,8 @@ def section_multiple_scattering(ctx) -> str:
         + f"\n{vs['target_met']} of {vs['target_cases']} cases meet the targets (RMS <= 0.3 pp, "
         f"worst bin <= 1 pp, mean cosine within 0.005) at these photon counts; the stated "
         f"standard errors cover {100 * vs['coverage_pooled']:.0f} % of the {vs['bins']} bins "
-        "within 1.96 of them.")
+        f"within 1.96 of them, and the stated 95 % intervals (Student's t on each standard "
+        f"error's degrees of freedom: two seeds here) {100 * vs['coverage_ci95_pooled']:.0f} %.")
     two_term = [v for v in vrows if v["truth"] == "two-term-hg"]
     if len(two_term) == 2 and inc and exc:
         a, b = (next(v for v in two_term if v["unscattered"] == m) for m in ("include", "exclude"))
