@@ -1,8 +1,8 @@
 """The deconvolution validated on known single-scattering phase functions.
 
     PYTHONPATH=. python scripts/validate_deconvolve.py [--photons 200000] [--quick] [--json]
-        [--unscattered include|exclude] [--truth NAME] [--tau TAU] [--threads N]
-        [--out rows.json]
+        [--unscattered include|exclude] [--truth NAME] [--tau TAU] [--tail MODEL]
+        [--threads N] [--out rows.json]
 
 HG 0.75, HG 0.9, a two-term HG and a Mie suspension (phasedb.spectral.mie) are traced as a
 goniometer sees them through a matched slab (unscattered beam in the first bin) at optical
@@ -21,6 +21,7 @@ import json
 import sys
 import time
 
+from phasedb.deconvolve.tails import DEFAULT_TAIL, TAIL_MODELS
 from phasedb.deconvolve.truths import (TRUTHS, VALIDATION_TAUS, markdown_rows, summary,
                                        validation_rows)
 from phasedb.foundation.jsonable import to_jsonable
@@ -36,6 +37,8 @@ def main(argv=None):
     ap.add_argument("--unscattered", choices=("include", "exclude"), default="include")
     ap.add_argument("--truth", action="append", default=None, choices=sorted(TRUTHS))
     ap.add_argument("--tau", action="append", type=float, default=None)
+    ap.add_argument("--tail", choices=sorted(TAIL_MODELS), default=DEFAULT_TAIL,
+                    help="tail model of the inversion (default %(default)s)")
     ap.add_argument("--threads", type=int, default=None,
                     help="transport threads per trace (default all; the streams depend on it)")
     ap.add_argument("--quick", action="store_true", help="20000 photons, 4e5 measured")
@@ -48,7 +51,8 @@ def main(argv=None):
     rows = validation_rows(args.truth or tuple(TRUTHS), args.tau or VALIDATION_TAUS,
                            photons=args.photons, measurement_photons=args.measurement_photons,
                            replicates=args.replicates, perturbations=args.replicates,
-                           seed=args.seed, unscattered=args.unscattered, threads=args.threads,
+                           seed=args.seed, unscattered=args.unscattered, tail=args.tail,
+                           threads=args.threads,
                            progress=lambda: print(".", end="", file=sys.stderr, flush=True))
     print(file=sys.stderr)
     s = summary(rows)
@@ -62,7 +66,7 @@ def main(argv=None):
     head, body = markdown_rows(rows)
     print(f"Deconvolution on known truths: {args.photons} photons per trace, measurement "
           f"{args.measurement_photons} photons, {args.replicates} seeds, beam "
-          f"{args.unscattered}d, {time.perf_counter() - t0:.0f} s\n")
+          f"{args.unscattered}d, tail model {args.tail!r}, {time.perf_counter() - t0:.0f} s\n")
     print(md_table(head, body))
     print(f"\ntau <= 2: {s['target_met']} of {s['target_cases']} cases meet every target "
           f"(worst RMS {s['worst_rms_pp_target']:.3f} pp, worst bin "
