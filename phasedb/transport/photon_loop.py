@@ -278,22 +278,17 @@ def _trace_batch(n_photons, state, lay, n_media, launch, kind, real, ro, index, 
                     if (down and l == n_layers - 1) or ((not down) and l == 0):
                         # MCML RecordR / RecordT: the whole packet leaves the stack.
                         alpha = math.acos(ca2)
-                        if down:
-                            out[o_tt] += w
-                            if scattered:
-                                ia = _angle_bin(alpha, edges, uniform_width)
-                                if ia >= 0:
-                                    out[ta0 + ia] += w
-                            else:
-                                out[o_ut] += w
+                        # Through the bottom: total transmittance, its angle bins and the
+                        # unscattered beam; through the top, the same for reflectance.
+                        o_all, o_angle, o_unscattered = ((o_tt, ta0, o_ut) if down
+                                                         else (o_rd, ra0, o_ur))
+                        out[o_all] += w
+                        if scattered:
+                            ia = _angle_bin(alpha, edges, uniform_width)
+                            if ia >= 0:
+                                out[o_angle + ia] += w
                         else:
-                            out[o_rd] += w
-                            if scattered:
-                                ia = _angle_bin(alpha, edges, uniform_width)
-                                if ia >= 0:
-                                    out[ra0 + ia] += w
-                            else:
-                                out[o_ur] += w
+                            out[o_unscattered] += w
                         if nr > 0 or gnz > 0:
                             rho = math.sqrt(x * x + y * y)
                             if nr > 0:
