@@ -21,9 +21,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..foundation.errors import ParameterError, unknown_name_error
+from ..foundation.numerics import gauss_legendre
 from ..measured.profile import Profile
 from ..transport.sample import check_number
-from .tails import Tail, gauss_legendre
+from .tails import Tail
 
 __all__ = ["GoniometerSlab", "SlabReading", "UNSCATTERED_MODES", "phase_profile",
            "phase_table", "single_scattered_share", "single_scattered_transmittance",

@@ -26,7 +26,6 @@ one (the sensitivity check).
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -35,6 +34,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 from ..foundation.errors import unknown_name_error
+from ..foundation.numerics import gauss_legendre
 
 __all__ = ["TAIL_MODELS", "DEFAULT_TAIL", "Tail", "tail_for", "solid_angle_sr", "TAIL_STEP_DEG"]
 
@@ -89,17 +89,6 @@ def _tail_grid(theta_max_deg: float) -> np.ndarray:
     """Tail interval edges from theta_max to 180 degrees, about TAIL_STEP_DEG apart."""
     n = max(1, int(math.ceil((180.0 - theta_max_deg) / TAIL_STEP_DEG - 1e-9)))
     return np.linspace(theta_max_deg, 180.0, n + 1)
-
-
-@functools.lru_cache(maxsize=None)
-def gauss_legendre(nodes: int) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss-Legendre nodes and weights on [-1, 1], computed once per count (an
-    eigenproblem each time otherwise, and the inversion integrates a tail per iteration).
-    The arrays are read-only: they are shared."""
-    x, w = np.polynomial.legendre.leggauss(int(nodes))
-    x.setflags(write=False)
-    w.setflags(write=False)
-    return x, w
 
 
 def _integrate(edges_deg, density) -> tuple[np.ndarray, float]:

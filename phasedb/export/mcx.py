@@ -63,7 +63,8 @@ from ..foundation.errors import DataFileError, ParameterError
 from ..measured.profile import Profile
 from ..foundation.geometry import sample_directions
 from ..foundation.distribution import DistributionMixin
-from ..foundation.numerics import as_float, as_rng, as_result, check_probabilities
+from ..foundation.numerics import (as_float, as_rng, as_result, check_probabilities,
+                                   gauss_legendre)
 from ..phase.table import DEFAULT_METHOD, TABLE_METHODS, LookupTable
 from .metadata import profile_metadata
 from .mitsuba import theta_from_mu
@@ -363,7 +364,7 @@ def forced_mass(dist: "MCXInverseCDF", theta_max: float, *, tau: float = 1.0) ->
     mass = 1.0 / (P.size - 1)
     v1 = float(P[1])
     density = mass / (v1 + 1.0) if v1 > -1.0 else 0.0
-    x, w = np.polynomial.legendre.leggauss(64)
+    x, w = gauss_legendre(64)
     hi = min(v1, 0.0)  # the backward part: [-1, min(v_1, 0)]
     mu = 0.5 * (hi + 1.0) * x + 0.5 * (hi - 1.0)
     k = 1.0 + 1.0 / np.abs(mu)

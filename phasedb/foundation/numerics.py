@@ -32,6 +32,7 @@ The distribution interface itself (``pdf_theta`` and ``bin_fractions`` from ``pd
 
 from __future__ import annotations
 
+import functools
 import re
 from decimal import Decimal
 from typing import Mapping
@@ -43,7 +44,7 @@ from .errors import ParameterError, ParameterTypeError, unknown_name_error
 __all__ = ["as_rng", "check_probabilities", "one_minus_cos", "theta_from_one_minus_cos", "lookup",
            "numeric_array", "real_number", "check_size", "check_memory", "MAX_CALL_BYTES",
            "as_float", "as_result", "as_number", "check_bin_edges", "DECIMAL_PATTERN",
-           "parse_number", "parse_count"]
+           "parse_number", "parse_count", "gauss_legendre"]
 
 #: A plain decimal number: ASCII digits, an optional point and an optional exponent. Python's
 #: float() and int() also take "2_54", "inf", "nan", " 7 " and "١٢" (other scripts' digits,
@@ -248,3 +249,14 @@ def check_bin_edges(edges) -> np.ndarray:
             f"got shape {e.shape}"
         )
     return e
+
+
+@functools.lru_cache(maxsize=None)
+def gauss_legendre(nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on [-1, 1], ``nodes`` of each, computed once per
+    count (an eigenproblem each time otherwise: the deconvolution integrates a tail per
+    iteration). The arrays are shared, so they are read-only."""
+    x, w = np.polynomial.legendre.leggauss(int(nodes))
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w

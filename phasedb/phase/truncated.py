@@ -25,7 +25,8 @@ import numpy as np
 
 from ..foundation.errors import ParameterError
 from ..foundation.distribution import DistributionMixin
-from ..foundation.numerics import as_float, as_result, as_rng, check_probabilities, check_size
+from ..foundation.numerics import (as_float, as_result, as_rng, check_probabilities, check_size,
+                                   gauss_legendre)
 from .hg import HenyeyGreenstein
 from .packing import register_packer
 
@@ -116,7 +117,7 @@ class TruncatedHG(DistributionMixin):
         w = max((1.0 - abs(self.g)) ** 2, 1e-12)
         cuts = np.unique(np.clip(1.0 - w * np.array([1e3, 1e2, 10.0, 1.0, 0.0]), mu0, 1.0))
         cuts = np.unique(np.concatenate([[mu0], cuts, [1.0]]))
-        x, wt = np.polynomial.legendre.leggauss(256)
+        x, wt = gauss_legendre(256)
         total = 0.0
         for a, b in zip(cuts[:-1], cuts[1:]):
             mu = 0.5 * (b - a) * x + 0.5 * (a + b)

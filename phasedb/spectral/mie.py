@@ -35,6 +35,7 @@ from typing import Mapping
 import numpy as np
 
 from ..foundation.errors import MissingDependencyError, ParameterError
+from ..foundation.numerics import gauss_legendre
 
 __all__ = [
     "SizeDistribution",
@@ -168,7 +169,7 @@ def angular_nodes(theta_edges_deg, nodes_per_bin: int = 4):
         solid angles.
     """
     e = np.radians(np.asarray(theta_edges_deg, dtype=np.float64))
-    t, wt = np.polynomial.legendre.leggauss(int(nodes_per_bin))
+    t, wt = gauss_legendre(int(nodes_per_bin))
     a, b = e[:-1, None], e[1:, None]
     theta = 0.5 * (a + b) + 0.5 * (b - a) * t
     weight = 0.5 * (b - a) * wt * 2.0 * np.pi * np.sin(theta)
@@ -327,7 +328,7 @@ def intralipid_diameters(n_nodes: int = 48, *, alpha_per_um: float = INTRALIPID_
             f"need alpha_per_um > 0, d_max_um > 0 and n_nodes >= 2, got {alpha_per_um}, "
             f"{d_max_um}, {n_nodes}"
         )
-    t, wt = np.polynomial.legendre.leggauss(int(n_nodes))
+    t, wt = gauss_legendre(int(n_nodes))
     d = 0.5 * d_max_um * (t + 1.0)
     w = 0.5 * d_max_um * wt * np.exp(-alpha_per_um * d) / d**2
     return d, w / w.sum()
